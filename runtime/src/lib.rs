@@ -1,0 +1,7 @@
+//! # dip-runtime: how dip runs
+//!
+//! Devices (Vulkan compute via ash, OpenXR), inference (tract), threads and clocks, and the
+//! `dip` command line. The meaning lives in the `dip` crate; this crate only runs it.
+#![deny(missing_docs)]
+
+pub mod render;

@@ -1,0 +1,1 @@
+//! CPU preview renderer: rasterises meshes into PNG images.

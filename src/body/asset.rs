@@ -1,0 +1,1 @@
+//! Loading the committed binary body asset (`assets/body/dip_body.bin`).

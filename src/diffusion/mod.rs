@@ -1,0 +1,1 @@
+//! Diffusion: schedules, posterior math, the `Denoiser` trait, the sampler and DIP guidance.

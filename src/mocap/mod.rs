@@ -1,0 +1,1 @@
+//! Real motion capture: BVH reader and retargeting onto the dip body.

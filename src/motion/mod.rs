@@ -1,0 +1,1 @@
+//! Motion representation: 69-D pose layout, rotations, canonical frame, blending.

@@ -1,0 +1,1 @@
+//! Rewards: the six DIP rewards with analytic gradients and the `SceneField` trait.

@@ -1,0 +1,1 @@
+//! Room scenes: mesh blocks, loaders, BVH, closest point, CPU SDF reference.

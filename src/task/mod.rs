@@ -1,0 +1,1 @@
+//! Tasks: sub-tasks, goal placement on furniture, the long-horizon loop.
