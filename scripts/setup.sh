@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# Idempotent install of everything dip's build, demo and tests need on a fresh Debian 12 machine.
-# Safe to run repeatedly; each step checks before it installs.
+# Idempotent install of everything dip's build, demo and tests need on a fresh Debian 12 machine:
+# system packages (Vulkan loader + lavapipe), and the Python venv (.venv) for training/ and the
+# oracle test scripts. Safe to run repeatedly; each step checks before it installs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+APT_PACKAGES=(pkg-config libvulkan1 mesa-vulkan-drivers vulkan-tools)
 need_apt=()
-for pkg in pkg-config; do
+for pkg in "${APT_PACKAGES[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then
@@ -14,3 +16,21 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need_apt[@]}"
 fi
 echo "setup: system packages ok"
+
+# Python environment: one venv for training/ and the test oracles, from pinned requirement files.
+REQS=()
+for f in training/requirements.txt tests/oracle/requirements.txt; do
+  [ -f "$f" ] && REQS+=("$f")
+done
+if [ ${#REQS[@]} -gt 0 ]; then
+  stamp=.venv/.dip-requirements.sha256
+  want=$(cat "${REQS[@]}" | sha256sum | cut -d' ' -f1)
+  if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    echo "setup: creating Python venv .venv from ${REQS[*]}"
+    python3 -m venv .venv
+    .venv/bin/pip install -q --upgrade pip
+    for f in "${REQS[@]}"; do .venv/bin/pip install -q -r "$f"; done
+    echo "$want" > "$stamp"
+  fi
+  echo "setup: python venv ok"
+fi
