@@ -1,6 +1,7 @@
 //! The body model: skeleton, rest pose, skinning, markers, forward kinematics and its VJP.
 
 pub mod asset;
+pub mod fk;
 pub mod model;
 pub mod skeleton;
 

@@ -56,12 +56,14 @@ pub const CMU_BONES: [&str; NUM_JOINTS] = [
 ];
 
 /// Parent of each joint (`-1` for the root). Parents always precede children.
-pub const PARENTS: [i8; NUM_JOINTS] =
-    [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19];
+pub const PARENTS: [i8; NUM_JOINTS] = [
+    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19,
+];
 
 /// For each joint, its left/right mirror (itself for joints on the mid-line).
-pub const MIRROR: [usize; NUM_JOINTS] =
-    [0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20];
+pub const MIRROR: [usize; NUM_JOINTS] = [
+    0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20,
+];
 
 /// Named joint indices.
 #[allow(missing_docs)]
