@@ -406,6 +406,7 @@ class Picker:
 
     def __init__(self, body: Body):
         self.body = body
+        self.grown: dict[str, float] = {}  # marker -> ray radius used, where above RAY_RADIUS
 
     def point(self, name):
         if name in JOINT_NAMES:
@@ -458,7 +459,7 @@ class Picker:
                 if perp < radius and (best is None or s > best[0]):
                     best = (s, i)
             if best is not None:
-                return best[1]
+                return best[1], radius
             radius *= 1.5
         fail(f"no vertex near the ray from {origin} along {d}")
 
@@ -466,8 +467,10 @@ class Picker:
         out = []
         for name, a, d, r, side in marker_rules():
             origin = self.anchor(a, side)
-            out.append((name, self.ray(origin, self.direction(d, side), self.region(r, side)),
-                        origin))
+            vertex, radius = self.ray(origin, self.direction(d, side), self.region(r, side))
+            if radius > RAY_RADIUS:
+                self.grown[name] = radius
+            out.append((name, vertex, origin))
         return out
 
 
@@ -628,7 +631,8 @@ def main(argv=None) -> int:
             fail(f"{path}: sha256 {got} is not the pinned {INPUT_SHA256[key]} (anny {ANNY_VERSION})")
 
     body = Body(mpfb2)
-    markers = Picker(body).markers()
+    picker = Picker(body)
+    markers = picker.markers()
     sets = vertex_sets(body)
     for name, s in sets.items():
         if not s:
@@ -640,6 +644,8 @@ def main(argv=None) -> int:
     os.replace(tmp, args.out)
     for line in report(body, markers, sets):
         print(line)
+    print("markers whose ray radius grew: " +
+          ", ".join(f"{n} {r * 100:.1f} cm" for n, r in picker.grown.items()))
     if args.markers:
         for n, i, o in markers:
             p = body.vertices[i]
