@@ -61,6 +61,7 @@ CMU_BONES = [
     "RightHand",
 ]
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
+MIRROR = [0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20]
 NUM_JOINTS = 22
 MAX_INFLUENCES = 4
 NUM_MARKERS = 67
@@ -284,17 +285,61 @@ class Body:
                 if new is None or w <= 0.0:
                     continue
                 per_vertex[new][j] = per_vertex[new].get(j, 0.0) + w
-        self.skin = []
-        self.dominant = []
         for v, d in enumerate(per_vertex):
             if not d:
                 fail(f"body vertex {v} (OBJ vertex {self.old_ids[v] + 1}) has no skin weight")
-            # Largest weight first; ties by joint index.
-            items = sorted(d.items(), key=lambda kv: (-kv[1], kv[0]))[:MAX_INFLUENCES]
+        # The source weights are not exactly mirror-symmetric (they differ by up to ~0.26 near
+        # the ankles); average each vertex with its mirror vertex (mirrored joints) so left and
+        # right move alike. The mesh itself is exactly symmetric.
+        key = {self._mirror_key(p, 1.0): i for i, p in enumerate(self.vertices)}
+        self.skin_asymmetry = 0.0
+        sym = []
+        mirror_of = []
+        for v, d in enumerate(per_vertex):
+            m = key.get(self._mirror_key(self.vertices[v], -1.0))
+            if m is None:
+                fail(f"body vertex {v} has no mirror vertex")
+            mirror_of.append(m)
+            dm = {MIRROR[j]: w for j, w in per_vertex[m].items()}
+            tv, tm = sum(d.values()), sum(dm.values())
+            joints = sorted(set(d) | set(dm))
+            self.skin_asymmetry = max(self.skin_asymmetry, max(
+                abs(d.get(j, 0.0) / tv - dm.get(j, 0.0) / tm) for j in joints))
+            sym.append({j: 0.5 * (d.get(j, 0.0) / tv + dm.get(j, 0.0) / tm) for j in joints})
+        # Top 4 per vertex, largest weight first (ties: lower joint index), renormalised. A
+        # vertex on the right (x > 0) takes the mirror image of its mirror vertex's choice; a
+        # mid-line vertex takes a left/right joint pair only whole (both, or neither when only
+        # one slot is left), so the choice stays symmetric.
+        self.skin = [None] * len(sym)
+        for v, d in enumerate(sym):
+            if self.vertices[v][0] > 0.0:
+                continue
+            order = sorted(d.items(), key=lambda kv: (-kv[1], kv[0]))
+            if mirror_of[v] == v:
+                items, taken = [], set()
+                for j, w in order:
+                    if j in taken:
+                        continue
+                    group = [j] if MIRROR[j] == j else [j, MIRROR[j]]
+                    if len(items) + len(group) <= MAX_INFLUENCES:
+                        items += [(g, d[g]) for g in group]
+                        taken.update(group)
+                items.sort(key=lambda kv: (-kv[1], kv[0]))
+            else:
+                items = order[:MAX_INFLUENCES]
             total = sum(w for _, w in items)
-            items = [(j, w / total) for j, w in items]
-            self.dominant.append(items[0][0])
-            self.skin.append(items)
+            self.skin[v] = [(j, w / total) for j, w in items]
+        for v in range(len(sym)):
+            if self.skin[v] is None:
+                src = self.skin[mirror_of[v]]
+                self.skin[v] = sorted(((MIRROR[j], w) for j, w in src),
+                                      key=lambda kv: (-kv[1], kv[0]))
+        self.dominant = [items[0][0] for items in self.skin]
+
+    @staticmethod
+    def _mirror_key(p, sx):
+        """Position key for finding mirror vertices (0.01 mm grid)."""
+        return (round(sx * p[0] * 1e5), round(p[1] * 1e5), round(p[2] * 1e5))
 
     def _normals(self):
         """Area-weighted vertex normals of the body mesh (used by the vertex-set rules)."""
@@ -597,6 +642,8 @@ def report(body: Body, markers, sets) -> list[str]:
             f" hip-ankle straight {norm(sub(ankle, hip)):.4f} m"
         )
     lines.append(f"max |joint cube centre - rig default_position| {body.rig_default_diff:.4f} m")
+    lines.append(f"max left/right skin weight difference before symmetrising "
+                 f"{body.skin_asymmetry:.4f}")
     for name in sorted(sets):
         s = sets[name]
         lines.append(
