@@ -282,7 +282,7 @@ impl<'a> Reader<'a> {
     fn section(&mut self, index: usize) -> Result<Reader<'a>, AssetError> {
         let expected = SECTIONS[index];
         let found: [u8; 4] = self.array(expected)?;
-        if &found != expected.as_bytes() {
+        if found.as_slice() != expected.as_bytes() {
             return Err(AssetError::UnexpectedSection {
                 index,
                 expected,
@@ -547,7 +547,8 @@ impl BodyModel {
 
         // VSET: named vertex sets.
         let mut s = p.section(9)?;
-        let mut vertex_sets: Vec<VertexSet> = Vec::with_capacity(num_sets);
+        // No preallocation: `num_sets` is not yet checked against the data.
+        let mut vertex_sets: Vec<VertexSet> = Vec::new();
         for set in 0..num_sets {
             let name = s.name("vertex set name", set)?;
             if vertex_sets.iter().any(|vs| vs.name == name) {
@@ -789,6 +790,25 @@ mod tests {
         assert!(matches!(
             err(&b),
             AssetError::SectionLength { tag: "VERT", .. }
+        ));
+        // Huge counts are refused from the section lengths, before any allocation.
+        let mut b = embedded_copy();
+        put_u32(&mut b, 16, u32::MAX / 16);
+        assert!(matches!(
+            err(&b),
+            AssetError::SectionLength { tag: "VERT", .. }
+        ));
+        let mut b = embedded_copy();
+        put_u32(&mut b, 32, u32::MAX);
+        assert!(matches!(err(&b), AssetError::Truncated { .. }));
+        let mut b = embedded_copy();
+        put_u32(&mut b, 16, u32::MAX);
+        assert!(matches!(
+            err(&b),
+            AssetError::CountMismatch {
+                what: "vertex count",
+                ..
+            }
         ));
         let mut b = embedded_copy();
         put_u32(&mut b, 28, 66);
@@ -1048,6 +1068,27 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn mesh_is_closed_with_outward_winding_and_plausible_volume() {
+        let b = body();
+        let mut edges = std::collections::HashMap::new();
+        let mut volume = 0.0f64;
+        for f in &b.faces {
+            for k in 0..3 {
+                let (u, v) = (f[k], f[(k + 1) % 3]);
+                *edges.entry((u.min(v), u.max(v))).or_insert(0u32) += 1;
+            }
+            let [p, q, r] = f.map(|i| b.vertices[i as usize].as_dvec3());
+            volume += p.dot(q.cross(r)) / 6.0;
+        }
+        assert!(
+            edges.values().all(|&n| n == 2),
+            "an edge is not shared by exactly 2 triangles"
+        );
+        // Positive signed volume: outward winding. docs/body.md: 0.0549 m^3 (about 55 kg).
+        assert!((volume - 0.0549).abs() < 1e-3, "volume {volume}");
     }
 
     #[test]

@@ -293,6 +293,7 @@ class Body:
         # right move alike. The mesh itself is exactly symmetric.
         key = {self._mirror_key(p, 1.0): i for i, p in enumerate(self.vertices)}
         self.skin_asymmetry = 0.0
+        self.skin_asymmetric_vertices = 0  # vertices whose difference exceeds 0.05
         sym = []
         mirror_of = []
         for v, d in enumerate(per_vertex):
@@ -303,8 +304,9 @@ class Body:
             dm = {MIRROR[j]: w for j, w in per_vertex[m].items()}
             tv, tm = sum(d.values()), sum(dm.values())
             joints = sorted(set(d) | set(dm))
-            self.skin_asymmetry = max(self.skin_asymmetry, max(
-                abs(d.get(j, 0.0) / tv - dm.get(j, 0.0) / tm) for j in joints))
+            diff = max(abs(d.get(j, 0.0) / tv - dm.get(j, 0.0) / tm) for j in joints)
+            self.skin_asymmetry = max(self.skin_asymmetry, diff)
+            self.skin_asymmetric_vertices += diff > 0.05
             sym.append({j: 0.5 * (d.get(j, 0.0) / tv + dm.get(j, 0.0) / tm) for j in joints})
         # Top 4 per vertex, largest weight first (ties: lower joint index), renormalised. A
         # vertex on the right (x > 0) takes the mirror image of its mirror vertex's choice; a
@@ -643,7 +645,7 @@ def report(body: Body, markers, sets) -> list[str]:
         )
     lines.append(f"max |joint cube centre - rig default_position| {body.rig_default_diff:.4f} m")
     lines.append(f"max left/right skin weight difference before symmetrising "
-                 f"{body.skin_asymmetry:.4f}")
+                 f"{body.skin_asymmetry:.4f} ({body.skin_asymmetric_vertices} vertices above 0.05)")
     for name in sorted(sets):
         s = sets[name]
         lines.append(
