@@ -1041,13 +1041,26 @@ mod tests {
             }
         }
         for (n, &v) in b.marker_names.iter().zip(&b.markers) {
-            let x = b.vertices[v as usize].x;
+            let p = b.vertices[v as usize];
             match n.as_bytes()[0] {
-                b'L' => assert!(x < 0.0, "{n} at x = {x}"),
-                b'R' => assert!(x > 0.0, "{n} at x = {x}"),
-                _ => {}
+                b'L' => {
+                    assert!(p.x < 0.0, "{n} at x = {}", p.x);
+                    let q = marker(&format!("R{}", &n[1..]));
+                    assert!(
+                        (p - Vec3::new(-q.x, q.y, q.z)).length() < 1e-6,
+                        "{n} not mirrored"
+                    );
+                }
+                b'R' => assert!(p.x > 0.0, "{n} at x = {}", p.x),
+                _ => assert_eq!(p.x, 0.0, "mid-line marker {n}"),
             }
         }
+        let pairs = b.marker_names.iter().filter(|n| n.starts_with('L')).count();
+        assert_eq!(
+            NUM_MARKERS - 2 * pairs,
+            7,
+            "7 mid-line markers and 30 pairs"
+        );
     }
 
     #[test]

@@ -490,8 +490,11 @@ class Picker:
         return d if kind == "towards" else scale(d, -1.0)
 
     def region(self, names, side):
+        """Vertices whose largest weight is on `names`; for mid-line rules only x = 0 ones."""
         js = {JOINT_NAMES.index(side_name(n, side)) for n in names}
-        return [i for i, d in enumerate(self.body.dominant) if d in js]
+        v = self.body.vertices
+        return [i for i, d in enumerate(self.body.dominant)
+                if d in js and (side is not None or abs(v[i][0]) < 1e-9)]
 
     def ray(self, origin, d, region, radius=RAY_RADIUS):
         verts = self.body.vertices
