@@ -976,8 +976,17 @@ mod tests {
         assert_eq!(b.faces.len(), 26_756);
         assert_eq!(b.skin.len(), b.vertices.len());
         assert_eq!(b.marker_names.len(), NUM_MARKERS);
-        for name in REQUIRED_VERTEX_SETS {
-            assert!(!set(name).is_empty(), "{name}");
+        // Sizes in docs/body.md.
+        let sizes = [
+            ("left_heel", 36),
+            ("left_toe", 368),
+            ("right_heel", 36),
+            ("right_toe", 368),
+            ("gluteus", 151),
+            ("back", 334),
+        ];
+        for (name, n) in sizes {
+            assert_eq!(set(name).len(), n, "{name}");
         }
         // Every vertex is used by some face.
         let mut used = vec![false; b.vertices.len()];
@@ -1020,6 +1029,74 @@ mod tests {
         ];
         assert!(chain.windows(2).all(|w| j[w[0]].z < j[w[1]].z));
         assert!(j.iter().all(|p| p.z <= j[joint::HEAD].z));
+    }
+
+    /// Cells of the markdown table rows of docs/body.md whose first cell satisfies `pick`.
+    fn doc_rows(pick: impl Fn(&str) -> bool) -> Vec<Vec<String>> {
+        include_str!("../../docs/body.md")
+            .lines()
+            .filter_map(|l| l.strip_prefix('|'))
+            .map(|l| {
+                l.split('|')
+                    .map(|c| c.trim().to_owned())
+                    .collect::<Vec<_>>()
+            })
+            .filter(|cells| pick(&cells[0]))
+            .collect()
+    }
+
+    #[test]
+    fn rest_joints_match_the_table_in_the_docs() {
+        let rows = doc_rows(|c| JOINT_NAMES.contains(&c));
+        assert_eq!(rows.len(), NUM_JOINTS);
+        for row in rows {
+            let j = JOINT_NAMES
+                .iter()
+                .position(|n| *n == row[0])
+                .expect("joint name");
+            let xyz: Vec<f32> = row[3]
+                .trim_matches(|c| c == '(' || c == ')')
+                .split(',')
+                .map(|t| t.trim().parse().expect("number"))
+                .collect();
+            let documented = Vec3::new(xyz[0], xyz[1], xyz[2]);
+            let got = body().rest_joints[j];
+            assert!(
+                (got - documented).abs().max_element() < 1e-4,
+                "{}: {got} vs docs {documented}",
+                row[0]
+            );
+        }
+    }
+
+    #[test]
+    fn markers_match_the_table_in_the_docs() {
+        let b = body();
+        let rows = doc_rows(|c| c.chars().next().is_some_and(|ch| ch.is_ascii_uppercase()));
+        let mut seen = 0;
+        for row in rows.iter().filter(|r| {
+            r.len() >= 6
+                && r[4]
+                    .chars()
+                    .all(|c| c.is_ascii_digit() || c == ' ' || c == '/')
+        }) {
+            let names: Vec<&str> = row[0].split(" / ").collect();
+            let ids: Vec<u32> = row[4]
+                .split(" / ")
+                .map(|t| t.parse().expect("vertex index"))
+                .collect();
+            assert_eq!(names.len(), ids.len(), "{row:?}");
+            for (n, id) in names.iter().zip(ids) {
+                let m = b
+                    .marker_names
+                    .iter()
+                    .position(|x| x == n)
+                    .unwrap_or_else(|| panic!("marker {n}"));
+                assert_eq!(b.markers[m], id, "marker {n}");
+                seen += 1;
+            }
+        }
+        assert_eq!(seen, NUM_MARKERS);
     }
 
     #[test]
