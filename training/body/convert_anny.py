@@ -28,6 +28,7 @@ import subprocess
 import sys
 import zipfile
 from pathlib import Path
+from typing import NoReturn
 
 ANNY_VERSION = "0.6.2"
 WHEEL_NAME = f"anny-{ANNY_VERSION}-py3-none-any.whl"
@@ -70,7 +71,7 @@ FORMAT_VERSION = 1
 MAGIC = b"DIPBODY\0"
 
 
-def fail(msg: str) -> "NoReturn":  # noqa: F821
+def fail(msg: str) -> NoReturn:
     print(f"convert_anny: error: {msg}", file=sys.stderr)
     sys.exit(1)
 
