@@ -703,4 +703,99 @@ mod tests {
         }
         eprintln!("worst relative error over {} dims: {worst:e}", pd.len());
     }
+    #[test]
+    fn rest_pose_of_the_shipped_body_reproduces_its_joint_centres_and_markers() {
+        let body = BodyModel::embedded();
+        let fk = ForwardKinematics::new(body);
+        let mut st = FkState::with_capacity(1);
+        fk.forward(&[0.0; POSE_DIM], &mut st);
+        for j in 0..NUM_JOINTS {
+            assert!(
+                (st.joints()[j] - body.rest_joints[j]).length() < 1e-6,
+                "joint {j}"
+            );
+        }
+        let mut m = vec![Vec3::ZERO; fk.markers.len()];
+        fk.skin_frame(&st, 0, &fk.markers, &mut m);
+        for (k, (p, &v)) in m.iter().zip(&body.markers).enumerate() {
+            assert!(
+                (*p - body.vertices[v as usize]).length() < 1e-5,
+                "marker {k}"
+            );
+        }
+    }
+
+    #[test]
+    fn vjp_on_the_shipped_body_matches_finite_differences() {
+        let body = BodyModel::embedded();
+        let fk = ForwardKinematics::new(body);
+        let mut rng = Rng(9);
+        let frames = 2;
+        let poses = random_clip(&mut rng, frames, 1.0);
+        let wj: Vec<Vec3> = (0..frames * NUM_JOINTS).map(|_| rng.vec3()).collect();
+        let wm: Vec<Vec3> = (0..frames * fk.markers.len()).map(|_| rng.vec3()).collect();
+        let mut st = FkState::with_capacity(frames);
+        fk.forward(&poses, &mut st);
+        let mut grad = FkGrad::with_capacity(frames);
+        let mut an = vec![0.0f32; poses.len()];
+        fk.vjp(&st, &wj, &wm, &mut grad, &mut an);
+        let w: Vec<glam::DVec3> = wj.iter().chain(&wm).map(|v| v.as_dvec3()).collect();
+        let loss = |p: &[f64]| -> f64 {
+            reference_fk_f64(body, p)
+                .iter()
+                .zip(&w)
+                .map(|(a, b)| a.dot(*b))
+                .sum()
+        };
+        let pd: Vec<f64> = poses.iter().map(|&v| v as f64).collect();
+        let rms = (an.iter().map(|g| (*g as f64).powi(2)).sum::<f64>() / an.len() as f64).sqrt();
+        for i in 0..pd.len() {
+            let mut p = pd.clone();
+            p[i] += 1e-6;
+            let lp = loss(&p);
+            p[i] -= 2e-6;
+            let lm = loss(&p);
+            let fd = (lp - lm) / 2e-6;
+            let rel = (fd - an[i] as f64).abs() / (an[i].abs() as f64).max(0.05 * rms);
+            assert!(
+                rel < 1e-3,
+                "dim {i}: fd {fd} analytic {} (rel {rel})",
+                an[i]
+            );
+        }
+    }
+
+    #[test]
+    fn forward_and_vjp_do_not_reallocate_once_sized() {
+        let body = BodyModel::embedded();
+        let fk = ForwardKinematics::new(body);
+        let frames = 160;
+        let mut rng = Rng(1);
+        let poses = random_clip(&mut rng, frames, 0.5);
+        let mut st = FkState::with_capacity(frames);
+        let mut grad = FkGrad::with_capacity(frames);
+        let mut d = vec![0.0f32; poses.len()];
+        let dj = vec![Vec3::ONE; frames * NUM_JOINTS];
+        let dm = vec![Vec3::ONE; frames * fk.markers.len()];
+        fk.forward(&poses, &mut st);
+        fk.vjp(&st, &dj, &dm, &mut grad, &mut d);
+        let ptrs = (
+            st.pos.as_ptr(),
+            st.global.as_ptr(),
+            grad.pos.as_ptr(),
+            grad.rot.as_ptr(),
+        );
+        for _ in 0..3 {
+            fk.forward(&poses, &mut st);
+            fk.vjp(&st, &dj, &dm, &mut grad, &mut d);
+        }
+        let after = (
+            st.pos.as_ptr(),
+            st.global.as_ptr(),
+            grad.pos.as_ptr(),
+            grad.rot.as_ptr(),
+        );
+        assert_eq!(ptrs, after);
+        assert!(d.iter().all(|v| v.is_finite()));
+    }
 }
