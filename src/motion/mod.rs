@@ -9,7 +9,7 @@
 //! Everything works in `f32` on caller-given slices and allocates nothing (except
 //! [`interp::resample`], which fills a caller-owned `Vec`).
 
-// pub mod blend;
+pub mod blend;
 pub mod canonical;
 // pub mod interp;
 pub mod pose;
