@@ -11,7 +11,7 @@
 
 pub mod blend;
 pub mod canonical;
-// pub mod interp;
+pub mod interp;
 pub mod pose;
 pub mod rotation;
 
