@@ -59,7 +59,7 @@ impl RigidZ {
         }
         let axis = right_hip - left_hip;
         let horizontal = axis.truncate().length();
-        if !(horizontal >= MIN_HIP_AXIS) || !axis.is_finite() {
+        if !axis.is_finite() || horizontal < MIN_HIP_AXIS {
             return Err(MotionError::DegenerateHipAxis {
                 axis: axis.to_array(),
                 horizontal,
@@ -376,7 +376,8 @@ mod tests {
     #[test]
     fn vertical_or_non_finite_hip_axis_is_an_error() {
         let p = Vec3::new(0.0, 0.0, 1.0);
-        let err = RigidZ::from_hips(p, p, p + Vec3::new(1e-4, 0.0, 0.2)).unwrap_err();
+        let err =
+            RigidZ::from_hips(p, p, p + Vec3::new(1e-4, 0.0, 0.2)).expect_err("vertical hips");
         assert!(
             matches!(err, MotionError::DegenerateHipAxis { .. }),
             "{err}"

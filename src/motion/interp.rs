@@ -238,12 +238,12 @@ mod tests {
         let mut out = Vec::new();
         let clip = analytic_clip(2, 40.0);
         for bad in [0.0, -40.0, f32::NAN, f32::INFINITY] {
-            let err = resample(&clip, bad, 40.0, &mut out).unwrap_err();
+            let err = resample(&clip, bad, 40.0, &mut out).expect_err("bad rate");
             assert!(matches!(err, MotionError::InvalidFps { .. }), "{err}");
             assert!(err.to_string().contains("frame rate"));
             assert!(resample(&clip, 40.0, bad, &mut out).is_err());
         }
-        let err = resample(&clip[..100], 40.0, 40.0, &mut out).unwrap_err();
+        let err = resample(&clip[..100], 40.0, 40.0, &mut out).expect_err("ragged");
         assert_eq!(
             err,
             MotionError::RaggedClip {

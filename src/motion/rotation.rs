@@ -11,8 +11,6 @@
 //! magnitude is positive. Just past pi (from rounding) the result is `(2 pi - theta)` about
 //! `-n`, which is the same rotation, so the map is continuous as a map of rotations.
 
-use core::f32::consts::PI;
-
 use glam::{Mat3, Quat, Vec3};
 
 /// Below this angle the trigonometric ratios use Taylor series (error < 1e-15).
@@ -209,13 +207,11 @@ pub fn slerp(q0: Quat, q1: Quat, t: f32) -> Quat {
     q0 * aa_to_quat(d * t)
 }
 
-/// The angle `PI` re-exported for callers that work with principal angles.
-pub const MAX_PRINCIPAL_ANGLE: f32 = PI;
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::motion::test_util::{Rng, mat_diff, orthonormality_error};
+    use core::f32::consts::PI;
 
     const ANGLES: [f32; 9] = [0.0, 1e-7, 1e-4, 0.5, 1.0, 2.5, PI - 1e-4, PI - 1e-6, PI];
 
