@@ -278,7 +278,7 @@ mod tests {
             );
             let axis = place(f0, REST_RHIP) - place(f0, REST_LHIP);
             assert!(
-                axis.x > 0.0 && axis.y.abs() < 1e-5 * axis.x.max(1e-3),
+                axis.x > 0.0 && axis.y.abs() < 1e-5 * axis.length(),
                 "{axis:?}"
             );
             // The pose transform moves every body point like the point transform.

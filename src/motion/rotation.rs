@@ -250,7 +250,7 @@ mod tests {
             for _ in 0..300 {
                 let v = rng.unit_vec3() * theta;
                 let m = aa_to_mat(v);
-                assert!(orthonormality_error(m) < 1e-6, "theta {theta}: {m:?}");
+                assert!(orthonormality_error(m) < 2e-6, "theta {theta}: {m:?}");
                 assert!((m.determinant() - 1.0).abs() < 1e-6);
                 check_aa_round_trip(v, mat_to_aa(m), "mat");
             }

@@ -7,9 +7,14 @@ use glam::{Mat3, Vec3};
 pub struct Rng(u64);
 
 impl Rng {
-    /// A generator from a seed.
+    /// A generator from a seed, XORed with `DIP_TEST_SEED` when set (default 0: deterministic).
     pub fn new(seed: u64) -> Self {
-        Self(seed)
+        Self(
+            seed ^ std::env::var("DIP_TEST_SEED")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0u64),
+        )
     }
 
     /// Next raw 64-bit value.
