@@ -21,10 +21,10 @@ use glam::{Mat3, Vec3};
 use super::model::{BodyModel, MAX_INFLUENCES};
 use super::skeleton::{NUM_JOINTS, PARENTS};
 
-/// Values per frame of the motion representation (3 root + 63 joints + 3 translation).
-pub const POSE_DIM: usize = 69;
+pub use crate::motion::pose::POSE_DIM;
+use crate::motion::rotation::skew;
 /// Offset of the root translation in a frame.
-pub const TRANS_OFFSET: usize = 66;
+pub const TRANS_OFFSET: usize = crate::motion::pose::TRANS.start;
 
 /// A point rigidly attached to the skeleton by linear blend skinning.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -371,16 +371,6 @@ impl ForwardKinematics {
 #[inline]
 fn outer(a: Vec3, b: Vec3) -> Mat3 {
     Mat3::from_cols(a * b.x, a * b.y, a * b.z)
-}
-
-/// Skew-symmetric cross-product matrix `[a]x`.
-#[inline]
-fn skew(a: Vec3) -> Mat3 {
-    Mat3::from_cols(
-        Vec3::new(0.0, a.z, -a.y),
-        Vec3::new(-a.z, 0.0, a.x),
-        Vec3::new(a.y, -a.x, 0.0),
-    )
 }
 
 /// `vee(M - M^T)`: the vector `w` with `<M, [e_i]x> = w_i`.
@@ -797,5 +787,41 @@ mod tests {
         );
         assert_eq!(ptrs, after);
         assert!(d.iter().all(|v| v.is_finite()));
+    }
+    #[test]
+    fn canonicalised_clip_has_pelvis_at_origin_and_faces_plus_y_through_fk() {
+        use crate::body::skeleton::joint;
+        use crate::motion::canonical::canonicalize_clip;
+        let body = BodyModel::embedded();
+        let fk = ForwardKinematics::new(body);
+        let mut rng = Rng(21);
+        let frames = 5;
+        let mut clip = random_clip(&mut rng, frames, 0.6);
+        for f in 0..frames {
+            // Arbitrary heading and position in a room.
+            clip[f * POSE_DIM + 2] += 2.5;
+            clip[f * POSE_DIM + TRANS_OFFSET] += 3.0;
+        }
+        let mut st = FkState::with_capacity(frames);
+        fk.forward(&clip, &mut st);
+        let before = st.joints().to_vec();
+        let mut canon = clip.clone();
+        let rigid = canonicalize_clip(&mut canon, &before[..NUM_JOINTS], body.rest_joints[0])
+            .expect("hips not vertical");
+        fk.forward(&canon, &mut st);
+        let after = st.joints();
+        assert!(after[joint::PELVIS].length() < 1e-5);
+        let axis = after[joint::RIGHT_HIP] - after[joint::LEFT_HIP];
+        assert!(axis.y.abs() < 1e-5 && axis.x > 0.0, "hip axis {axis}");
+        // Every joint of every frame moved by the same rigid transform.
+        for (a, b) in after.iter().zip(&before) {
+            assert!((*a - rigid.apply_point(*b)).length() < 1e-4);
+        }
+        // And back.
+        rigid.inverse().apply_clip(&mut canon, body.rest_joints[0]);
+        fk.forward(&canon, &mut st);
+        for (a, b) in st.joints().iter().zip(&before) {
+            assert!((*a - *b).length() < 1e-4);
+        }
     }
 }
