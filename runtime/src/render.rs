@@ -1,1 +1,0 @@
-//! CPU preview renderer: rasterises meshes into PNG images.
