@@ -774,3 +774,60 @@ fn write_sample_glb_for_external_validator() {
     std::fs::write(&out, bytes).expect("written");
     eprintln!("wrote {out}");
 }
+
+#[test]
+fn independent_gltf_reader_loads_and_validates_the_file() {
+    let (bytes, fig, anim) = build();
+    let g = gltf::Gltf::from_slice(&bytes).expect("gltf crate validates and loads the .glb");
+    let blob = g.blob.clone().expect("BIN chunk");
+    let get = |b: gltf::Buffer<'_>| match b.source() {
+        gltf::buffer::Source::Bin => Some(blob.as_slice()),
+        gltf::buffer::Source::Uri(_) => None,
+    };
+    let meshes: Vec<_> = g.meshes().collect();
+    assert_eq!(meshes.len(), 2);
+    let body = meshes
+        .iter()
+        .find(|m| m.name() == Some("body"))
+        .expect("body");
+    let prim = body.primitives().next().expect("primitive");
+    let r = prim.reader(get);
+    let pos: Vec<[f32; 3]> = r.read_positions().expect("positions").collect();
+    assert_eq!(pos.len(), fig.vertices.len());
+    assert_eq!(Vec3::from(pos[10]), fig.vertices[10]);
+    let joints: Vec<[u16; 4]> = r.read_joints(0).expect("joints").into_u16().collect();
+    assert_eq!(joints[9], [1, 0, 0, 0]);
+    let weights: Vec<[f32; 4]> = r.read_weights(0).expect("weights").into_f32().collect();
+    assert_eq!(weights[9], [0.75, 0.25, 0.0, 0.0]);
+    assert_eq!(
+        r.read_indices().expect("indices").into_u32().count(),
+        fig.faces.len() * 3
+    );
+    let skin = g.skins().next().expect("skin");
+    assert_eq!(skin.joints().count(), NUM_JOINTS);
+    let ibm: Vec<[[f32; 4]; 4]> = skin
+        .reader(get)
+        .read_inverse_bind_matrices()
+        .expect("IBM")
+        .collect();
+    assert_eq!(ibm[4][3][..3], (-fig.joints_pos[4]).to_array());
+    let a = g.animations().next().expect("animation");
+    assert_eq!(a.channels().count(), NUM_JOINTS + 1);
+    for ch in a.channels() {
+        let rd = ch.reader(get);
+        assert_eq!(
+            rd.read_inputs().expect("inputs").count(),
+            anim.rotations.len()
+        );
+        match rd.read_outputs().expect("outputs") {
+            gltf::animation::util::ReadOutputs::Rotations(q) => {
+                assert_eq!(q.into_f32().count(), 80)
+            }
+            gltf::animation::util::ReadOutputs::Translations(t) => {
+                assert_eq!(ch.target().node().name(), Some("pelvis"));
+                assert_eq!(t.count(), 80);
+            }
+            _ => panic!("unexpected output kind"),
+        }
+    }
+}

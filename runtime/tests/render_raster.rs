@@ -1,7 +1,8 @@
 //! Rasteriser behaviour: coverage, depth order, clipping, camera conventions, strokes, PNG.
 
 use dip_runtime::render::{
-    Camera, Canvas, Image, Light, Projection, RenderError, RenderOptions, Stroke, grid,
+    Camera, Canvas, Image, Light, MeshRef, Projection, RenderError, RenderOptions, SkeletonRef,
+    Stroke, front_side_views, grid, skeleton_segments,
 };
 use glam::Vec3;
 
@@ -532,4 +533,68 @@ fn text_stays_inside_its_measured_box() {
     };
     assert_ne!(draw("0"), draw("8"));
     assert_ne!(draw("1"), draw("7"));
+}
+
+#[test]
+fn skeleton_segments_join_each_joint_to_its_parent() {
+    assert_eq!(
+        skeleton_segments(&[-1, 0, 0, 1]),
+        vec![[0, 1], [0, 2], [1, 3]]
+    );
+}
+
+#[test]
+fn front_side_views_frame_a_tall_box_with_its_skeleton_in_both_tiles() {
+    // A 0.4 wide (x), 0.2 deep (y), 1.8 tall box: narrower from the side than from the front.
+    let (v, f) = cuboid(Vec3::new(-0.2, -0.1, 0.0), Vec3::new(0.2, 0.1, 1.8));
+    let joints = [
+        Vec3::new(0.0, 0.0, 0.9),
+        Vec3::new(0.0, 0.0, 1.6),
+        Vec3::new(0.15, 0.0, 0.1),
+    ];
+    let parents = [-1i8, 0, 0];
+    let mesh = MeshRef {
+        vertices: &v,
+        faces: &f,
+        color: [128, 128, 128],
+    };
+    let skel = SkeletonRef {
+        joints: &joints,
+        parents: &parents,
+    };
+    let img = front_side_views(&[mesh], Some(skel), 100, 200, opts(1)).expect("valid");
+    assert_eq!((img.w, img.h), (2 * 100 + 3 * 4, 200 + 2 * 4));
+    let tile_width = |x0: u32| {
+        let row = 4 + 100; // mid height of the tile
+        (x0..x0 + 100)
+            .filter(|&x| img.pixel(x, row) != Some([255, 255, 255, 255]))
+            .count()
+    };
+    let (front, side) = (tile_width(4), tile_width(108));
+    assert!(
+        front > side + 5,
+        "front view {front} px should be wider than side {side} px"
+    );
+    let has = |x0: u32, rgb: [u8; 3]| {
+        (x0..x0 + 100)
+            .any(|x| (4..204).any(|y| img.pixel(x, y).map(|p| p[..3] == rgb) == Some(true)))
+    };
+    for x0 in [4, 108] {
+        assert!(has(x0, [30, 60, 200]), "bones missing in tile at {x0}");
+        assert!(has(x0, [200, 30, 30]), "joints missing in tile at {x0}");
+    }
+    let bad = [-1i8, 5, 0];
+    assert!(
+        front_side_views(
+            &[mesh],
+            Some(SkeletonRef {
+                joints: &joints,
+                parents: &bad
+            }),
+            50,
+            50,
+            opts(1)
+        )
+        .is_ok()
+    );
 }

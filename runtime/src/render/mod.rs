@@ -20,10 +20,12 @@
 mod camera;
 mod font;
 mod image;
+mod views;
 
 pub use camera::{Camera, Projection, ViewPoint};
 pub use font::{ADVANCE as FONT_ADVANCE, GLYPH_H as FONT_HEIGHT};
 pub use image::{Image, grid};
+pub use views::{SkeletonRef, front_side_views, skeleton_segments};
 
 use glam::Vec3;
 
