@@ -5,4 +5,5 @@
 #![deny(missing_docs)]
 
 pub mod gltf;
+pub mod preview;
 pub mod render;
