@@ -1,1 +1,3 @@
 //! Real motion capture: BVH reader and retargeting onto the dip body.
+pub mod bvh;
+pub mod euler;
