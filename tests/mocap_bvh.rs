@@ -543,3 +543,125 @@ fn listed_order_keeps_walking_feet_still_reversed_does_not() {
         );
     }
 }
+
+/// Parse speed from memory on the largest cgspeed file (prints MB/s; timing is reported,
+/// not asserted). Run: `cargo test -p dip --test mocap_bvh --release -- --ignored --nocapture speed`.
+#[test]
+#[ignore = "timing report, not a check"]
+fn bvh_parse_speed_on_a_real_file() {
+    let Some(dir) = cmu_dir() else { return };
+    let path = dir.join("bvh/01/01_06.bvh");
+    let bytes = std::fs::read(&path).expect("read");
+    let reps = 5;
+    let t0 = Instant::now();
+    let mut frames = 0;
+    for _ in 0..reps {
+        frames += Bvh::from_bytes(&bytes).expect("parses").n_frames();
+    }
+    let s = t0.elapsed().as_secs_f64() / reps as f64;
+    println!(
+        "01_06.bvh: {:.2} MB, {} frames, {:.1} ms per parse, {:.1} MB/s",
+        bytes.len() as f64 / 1e6,
+        frames / reps,
+        s * 1e3,
+        bytes.len() as f64 / 1e6 / s
+    );
+}
+
+// ---------------------------------------------------------------- index and resampling
+
+use dip::mocap::index::{Action, read_clips_csv, read_cmu_index};
+use dip::mocap::resample::RotationClip;
+
+#[test]
+fn real_cmu_index_labels_known_clips() {
+    let Some(dir) = cmu_dir() else { return };
+    let idx = read_cmu_index(dir.join("cmu-index.tsv")).expect("index parses");
+    assert!(idx.len() > 2000, "{} entries", idx.len());
+    let find = |c: &str| {
+        idx.iter()
+            .find(|e| e.clip == c)
+            .unwrap_or_else(|| panic!("{c} missing"))
+    };
+    assert_eq!(find("02_01").actions().to_vec(), [Action::Locomotion]);
+    assert_eq!(find("111_06").actions().to_vec(), [Action::Lie]); // Get up from floor
+    assert!(find("77_16").actions().contains(Action::Lie)); // laying down, getting up
+    assert!(find("79_17").actions().is_empty()); // playing violin
+    let count = |a: Action| idx.iter().filter(|e| e.actions().contains(a)).count();
+    println!(
+        "cmu-index.tsv: {} clips; locomotion {}, sit {}, lie {}, unlabelled {}",
+        idx.len(),
+        count(Action::Locomotion),
+        count(Action::Sit),
+        count(Action::Lie),
+        idx.iter().filter(|e| e.actions().is_empty()).count()
+    );
+}
+
+#[test]
+fn clips_tables_match_the_bvh_headers() {
+    let Some(dir) = cmu_dir() else { return };
+    let mut rows = read_clips_csv(dir.join("clips.csv")).expect("clips.csv parses");
+    let n120 = rows.len();
+    rows.extend(read_clips_csv(dir.join("bvh_30fps/clips.csv")).expect("30fps table parses"));
+    assert!(n120 > 100 && rows.len() > n120);
+    for r in &rows {
+        let f = std::fs::File::open(dir.join(&r.path)).expect("listed file exists");
+        let rd = BvhReader::new(std::io::BufReader::new(f), &r.path).expect("header parses");
+        assert_eq!(rd.header().n_frames(), r.frames, "{}", r.path);
+        assert!(
+            (rd.header().frame_time() - r.frame_time).abs() < 1e-6,
+            "{}",
+            r.path
+        );
+    }
+}
+
+/// bvh_30fps/77_08: LeftArm Xrotation wraps by ~347 degrees between two frames, a small
+/// real rotation; resampled 30 -> 40 fps through quaternions, no step is larger than the
+/// largest source step (an Euler lerp would swing the arm through ~170 degrees).
+#[test]
+fn resampling_a_30fps_clip_to_40fps_has_no_euler_wrap_jump() {
+    let Some(dir) = cmu_dir() else { return };
+    let b = Bvh::from_path(dir.join("bvh_30fps/77_08.bvh")).expect("parses");
+    let arm = idx(&b, "LeftArm");
+    let xc = b.joints()[arm].first_channel + 2; // Zrotation Yrotation Xrotation
+    let euler_jump = (2..b.n_frames())
+        .map(|f| (b.data()[f * 96 + xc] - b.data()[(f - 1) * 96 + xc]).abs())
+        .fold(0.0f32, f32::max);
+    assert!(euler_jump > 300.0, "the clip's wrap is gone: {euler_jump}");
+    let src = RotationClip::from_bvh(&b, 1); // frame 0 is the T-pose
+    assert_eq!(src.n_frames(), b.n_frames() - 1);
+    let step = |c: &RotationClip, j: usize| {
+        (1..c.n_frames())
+            .map(|f| {
+                let (a, q) = (
+                    c.rotations[(f - 1) * c.n_joints + j],
+                    c.rotations[f * c.n_joints + j],
+                );
+                2.0 * a.dot(q).abs().min(1.0).acos().to_degrees()
+            })
+            .fold(0.0f32, f32::max)
+    };
+    let src_step = step(&src, arm);
+    let out = src.resample(1.0 / 40.0).expect("resamples");
+    let expect = ((src.n_frames() - 1) as f64 * src.frame_time * 40.0 + 1e-6).floor() as usize + 1;
+    assert_eq!(out.n_frames(), expect);
+    let out_step = step(&out, arm);
+    println!(
+        "77_08 LeftArm: Euler jump {euler_jump:.1} deg; largest quaternion step {src_step:.1} deg at 30 fps, {out_step:.1} deg at 40 fps"
+    );
+    assert!(src_step < 40.0, "{src_step}");
+    assert!(out_step <= src_step + 1e-3);
+    // Every 4th output frame (multiples of 0.1 s) lands on a source frame (3 frames at 30 fps).
+    for k in (0..out.n_frames()).step_by(4) {
+        let s = k / 4 * 3;
+        for j in 0..b.joints().len() {
+            let (a, q) = (out.rotations[k * 31 + j], src.rotations[s * 31 + j]);
+            assert!(
+                (a - q).length().min((a + q).length()) < 1e-4,
+                "frame {k} joint {j}"
+            );
+        }
+    }
+}

@@ -1,3 +1,5 @@
 //! Real motion capture: BVH reader and retargeting onto the dip body.
 pub mod bvh;
 pub mod euler;
+pub mod index;
+pub mod resample;
