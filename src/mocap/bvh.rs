@@ -152,7 +152,7 @@ pub enum BvhError {
     },
     /// A frame line does not have one value per channel.
     #[error(
-        "{file}:{line}: frame {frame} has {found} values, expected {expected} (one per channel)"
+        "{file}:{line}: frame {frame} (0-based) has {found} values, expected {expected} (one per channel)"
     )]
     ChannelCount {
         /// File name or `<memory>`.
@@ -649,7 +649,7 @@ impl<R: BufRead> BvhReader<R> {
             if let Some(slot) = self.frame.get_mut(found) {
                 let k = found;
                 *slot = parse_value(tok, file, line, &|| {
-                    format!("frame {frame}, value {} of {expected}", k + 1)
+                    format!("frame {frame} (0-based), value {} of {expected}", k + 1)
                 })?;
             }
             found += 1;

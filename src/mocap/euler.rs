@@ -77,8 +77,10 @@ pub fn joint_translation(joint: &Joint, values: &[f32]) -> Vec3 {
 
 /// The values of `joint`'s channels within one frame (empty if the frame is too short).
 fn joint_values<'a>(joint: &Joint, frame: &'a [f32]) -> &'a [f32] {
-    frame
-        .get(joint.first_channel..joint.first_channel + joint.channels.len())
+    joint
+        .first_channel
+        .checked_add(joint.channels.len())
+        .and_then(|end| frame.get(joint.first_channel..end))
         .unwrap_or(&[])
 }
 

@@ -51,6 +51,9 @@ pub fn nominal_frame_time(frame_time: f32) -> f64 {
     }
 }
 
+/// Most rotations (frames x joints) one resampling may produce (1 GiB of quaternions).
+pub const MAX_OUTPUT_ROTATIONS: usize = 1 << 26;
+
 /// Errors from resampling.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ResampleError {
@@ -61,6 +64,12 @@ pub enum ResampleError {
         src: f64,
         /// Target seconds per frame.
         dst: f64,
+    },
+    /// The output would exceed [`MAX_OUTPUT_ROTATIONS`].
+    #[error("resampling would give {frames} frames, over the output cap")]
+    TooLong {
+        /// Output frames that would be produced.
+        frames: f64,
     },
     /// The rotation and root arrays do not describe the same frames.
     #[error("{rotations} rotations for {frames} frames of {joints} joints")]
@@ -104,7 +113,8 @@ impl RotationClip {
             .filter_map(|f| {
                 let v = bvh.frame(f)?;
                 let j = root_joint?;
-                let vals = v.get(j.first_channel..j.first_channel + j.channels.len())?;
+                let end = j.first_channel.checked_add(j.channels.len())?;
+                let vals = v.get(j.first_channel..end)?;
                 Some(joint_translation(j, vals))
             })
             .collect();
@@ -123,7 +133,7 @@ impl RotationClip {
             return Err(ResampleError::BadRate { src, dst });
         }
         let (n, nj) = (self.root.len(), self.n_joints);
-        if self.rotations.len() != n * nj {
+        if n.checked_mul(nj) != Some(self.rotations.len()) {
             return Err(ResampleError::Shape {
                 rotations: self.rotations.len(),
                 frames: n,
@@ -141,7 +151,11 @@ impl RotationClip {
         }
         let duration = (n - 1) as f64 * src;
         // Tolerance so that a last frame landing exactly on the end is kept despite rounding.
-        let n_out = ((duration / dst) + 1e-6).floor() as usize + 1;
+        let n_out_f = ((duration / dst) + 1e-6).floor() + 1.0;
+        if n_out_f * nj.max(1) as f64 > MAX_OUTPUT_ROTATIONS as f64 {
+            return Err(ResampleError::TooLong { frames: n_out_f });
+        }
+        let n_out = n_out_f as usize;
         out.rotations.reserve(n_out * nj);
         out.root.reserve(n_out);
         for k in 0..n_out {
@@ -269,6 +283,10 @@ mod tests {
         assert!(matches!(
             bad.resample(0.05),
             Err(ResampleError::Shape { .. })
+        ));
+        assert!(matches!(
+            c.resample(1e-300),
+            Err(ResampleError::TooLong { .. })
         ));
         let empty = spin(0, 0.1, 1.0);
         assert_eq!(empty.resample(0.05).map(|r| r.n_frames()), Ok(0));
