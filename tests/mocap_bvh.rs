@@ -364,6 +364,15 @@ fn parses_every_real_cmu_file() {
     for p in &files {
         let b = Bvh::from_path(p).unwrap_or_else(|e| panic!("{e}"));
         assert_cmu_skeleton(&b);
+        // cgspeed files (bvh/, bvh_30fps/) start with the added T-pose; AMC conversions don't.
+        let cgspeed = !p.to_string_lossy().contains("bvh_from_amc");
+        assert_eq!(
+            b.leading_tpose_frames(),
+            usize::from(cgspeed),
+            "{}",
+            p.display()
+        );
+        assert!(!b.is_cgspeed_tpose(1), "{}", p.display());
         bytes += std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
         frames += b.n_frames();
     }

@@ -4,6 +4,7 @@
 
 use dip::mocap::bvh::{Bvh, BvhLimits};
 use dip::mocap::euler::{bvh_world_end_sites, bvh_world_joints, clip_local_rotations};
+use dip::mocap::resample::RotationClip;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -33,6 +34,10 @@ fuzz_target!(|data: &[u8]| {
             }
             assert!(bvh_world_joints(&b, b.n_frames()).is_none());
             let _ = clip_local_rotations(&b);
+            let clip = RotationClip::from_bvh(&b, b.leading_tpose_frames());
+            if let Ok(r) = clip.resample(1.0 / 40.0) {
+                assert_eq!(r.rotations.len(), r.n_frames() * r.n_joints);
+            }
         }
         Err(e) => {
             let msg = e.to_string();

@@ -1298,6 +1298,40 @@ impl Bvh {
     pub fn joint_index(&self, name: &str) -> Option<usize> {
         self.header.joint_index(name)
     }
+
+    /// True if `frame` is the T-pose frame that the cgspeed BVH conversion of CMU adds at
+    /// the start of every file: 96 channels, every rotation channel (3..96) exactly 0 except
+    /// LeftUpLeg Z -21, RightUpLeg Z 21, Neck X -16, Neck1 X 21, Head X 11, LeftArm Z -8,
+    /// RightArm Z 8 (identical in all 65 cgspeed files of ../shared/data).
+    pub fn is_cgspeed_tpose(&self, frame: usize) -> bool {
+        const NONZERO: [(usize, f32); 7] = [
+            (9, -21.0),
+            (24, 21.0),
+            (47, -16.0),
+            (50, 21.0),
+            (53, 11.0),
+            (57, -8.0),
+            (78, 8.0),
+        ];
+        if self.header.n_channels != 96 || self.header.joints.len() != 31 {
+            return false;
+        }
+        let Some(v) = self.frame(frame) else {
+            return false;
+        };
+        v.iter().enumerate().skip(3).all(|(i, &x)| {
+            let want = NONZERO
+                .iter()
+                .find(|(k, _)| *k == i)
+                .map_or(0.0, |&(_, w)| w);
+            x == want
+        })
+    }
+
+    /// Frames to skip at the start: 1 for a cgspeed file (added T-pose frame 0), else 0.
+    pub fn leading_tpose_frames(&self) -> usize {
+        usize::from(self.is_cgspeed_tpose(0))
+    }
 }
 
 #[cfg(test)]
