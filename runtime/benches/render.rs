@@ -1,4 +1,5 @@
-//! Preview-render cost: one 800x600 frame of a ~13k-triangle body (a UV sphere stand-in)
+//! Preview-render cost: one 800x600 frame of a body-sized mesh (a 26.6k-triangle UV sphere,
+//! like the dip body's 13,380 vertices / 26,756 triangles)
 //! inside the real 117,689-triangle HoloLens office scan, at 1x and 2x2 supersampling.
 //! Guards the "well under a second per preview frame" budget of `dip demo`'s PNG output.
 //! Needs ../shared/data (or $DIP_DATA).
@@ -82,7 +83,7 @@ fn bench(c: &mut Criterion) {
         });
     let centre = (lo + hi) * 0.5;
     let body_at = Vec3::new(centre.x, centre.y, lo.z + 0.9);
-    let (bv, bf) = uv_sphere(body_at, 0.5, 64, 104);
+    let (bv, bf) = uv_sphere(body_at, 0.5, 96, 140);
     eprintln!("room {} triangles, body {} triangles", rf.len(), bf.len());
     let cam = Camera::look_at(
         body_at + Vec3::new(2.5, 3.0, 0.8),
@@ -93,7 +94,7 @@ fn bench(c: &mut Criterion) {
     let skeleton: Vec<Vec3> = (0..22)
         .map(|j| body_at + Vec3::new(0.0, 0.0, 0.05 * j as f32 - 0.5))
         .collect();
-    let mut g = c.benchmark_group("render_800x600_body13k_room118k");
+    let mut g = c.benchmark_group("render_800x600_body27k_room118k");
     g.sample_size(10);
     for ss in [1, 2] {
         g.bench_function(format!("supersample_{ss}"), |b| {

@@ -651,13 +651,16 @@ fn check_animation<R: AsRef<[Quat]>>(
     Ok(())
 }
 
+/// Per-vertex joint indices and weights, as written to JOINTS_0 / WEIGHTS_0.
+type SkinArrays = (Vec<[u8; 4]>, Vec<[f32; 4]>);
+
 /// Validated skin: weights normalised to sum 1, duplicate joints merged, unused slots joint 0.
 fn normalise_skin(
     name: &str,
     joints: &[[u8; 4]],
     weights: &[[f32; 4]],
     nj: usize,
-) -> Result<(Vec<[u8; 4]>, Vec<[f32; 4]>), GltfError> {
+) -> Result<SkinArrays, GltfError> {
     let mut oj = Vec::with_capacity(joints.len());
     let mut ow = Vec::with_capacity(joints.len());
     for (v, (j, w)) in joints.iter().zip(weights).enumerate() {
@@ -692,7 +695,7 @@ fn normalise_skin(
             }
         }
         let sum: f32 = ws.iter().sum();
-        if !(sum > 0.0) {
+        if sum.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return Err(bad("weights sum to zero".into()));
         }
         for x in &mut ws {

@@ -502,7 +502,7 @@ fn grid_places_tiles_and_labels() {
     assert_eq!(g.pixel(2, 2 + 20 + 2), Some([0, 0, 255, 255]));
     assert_eq!(g.pixel(0, 0), Some([0, 0, 0, 255]));
     let big = Image::new(80, 40, [255, 255, 255]);
-    let labelled = grid(&[big.clone()], 1, &["T 12"], 0, [0, 0, 0]);
+    let labelled = grid(std::slice::from_ref(&big), 1, &["T 12"], 0, [0, 0, 0]);
     assert_ne!(labelled, big, "label drew nothing");
 }
 

@@ -382,14 +382,14 @@ impl Canvas {
                     let row = (y * ss + sy) * self.iw as usize;
                     for sx in 0..ss {
                         let c = self.color[row + x * ss + sx];
-                        for k in 0..3 {
-                            acc[k] += c[k] as u32;
+                        for (a, &ck) in acc.iter_mut().zip(&c) {
+                            *a += ck as u32;
                         }
                     }
                 }
                 let i = (y * self.w as usize + x) * 4;
-                for k in 0..3 {
-                    img.rgba[i + k] = ((acc[k] + n / 2) / n) as u8;
+                for (o, a) in img.rgba[i..i + 3].iter_mut().zip(acc) {
+                    *o = ((a + n / 2) / n) as u8;
                 }
             }
         }
@@ -498,24 +498,45 @@ impl Canvas {
         let keys = [p0.key as f64, p1.key as f64, p2.key as f64];
         let passes = |e: f64, tl: bool| e > 0.0 || (e == 0.0 && tl);
         for y in y0..=y1 {
-            let mut e = row;
-            let base = y as usize * self.iw as usize;
-            for x in x0..=x1 {
-                if passes(e[0], top_left[0])
-                    && passes(e[1], top_left[1])
-                    && passes(e[2], top_left[2])
-                {
-                    let key = ((e[0] * keys[0] + e[1] * keys[1] + e[2] * keys[2]) * inv) as f32;
-                    let i = base + x as usize;
-                    if !depth_test {
-                        self.color[i] = col;
-                    } else if key > self.depth[i] {
-                        self.depth[i] = key;
-                        self.color[i] = col;
-                    }
+            // Each edge function is affine in x along the row: e_k(x) = row_k - dy_k (x - x0).
+            // Narrow the scan to the span where all three can pass (one pixel of slack on
+            // each side; the exact test below decides).
+            let (mut lo, mut hi) = (x0, x1);
+            let mut empty = false;
+            for k in 0..3 {
+                let dy = dys[k];
+                if dy > 0.0 {
+                    let lim = x0 as f64 + row[k] / dy;
+                    hi = hi.min(lim.floor() as i64 + 1);
+                } else if dy < 0.0 {
+                    let lim = x0 as f64 + row[k] / dy;
+                    lo = lo.max(lim.ceil() as i64 - 1);
+                } else if !passes(row[k], top_left[k]) {
+                    empty = true;
                 }
-                for k in 0..3 {
-                    e[k] -= dys[k];
+            }
+            if !empty && lo <= hi {
+                let base = y as usize * self.iw as usize;
+                for x in lo..=hi {
+                    let dx = (x - x0) as f64;
+                    let e = [
+                        row[0] - dys[0] * dx,
+                        row[1] - dys[1] * dx,
+                        row[2] - dys[2] * dx,
+                    ];
+                    if passes(e[0], top_left[0])
+                        && passes(e[1], top_left[1])
+                        && passes(e[2], top_left[2])
+                    {
+                        let key = ((e[0] * keys[0] + e[1] * keys[1] + e[2] * keys[2]) * inv) as f32;
+                        let i = base + x as usize;
+                        if !depth_test {
+                            self.color[i] = col;
+                        } else if key > self.depth[i] {
+                            self.depth[i] = key;
+                            self.color[i] = col;
+                        }
+                    }
                 }
             }
             for k in 0..3 {
