@@ -831,3 +831,39 @@ fn independent_gltf_reader_loads_and_validates_the_file() {
         }
     }
 }
+
+/// The official Khronos glTF-Validator (npm package `gltf-validator`, 2.0.0-dev.3.10) finds no
+/// errors, warnings, infos or hints in our file. Needs Node.js and the package: run
+/// `npm install --prefix DIR gltf-validator@2.0.0-dev.3.10`, then
+/// `GLTF_VALIDATOR_DIR=DIR cargo test -p dip-runtime --test render_gltf -- --ignored khronos`.
+#[test]
+#[ignore = "needs node and the npm package gltf-validator (GLTF_VALIDATOR_DIR)"]
+fn khronos_validator_reports_no_issues() {
+    let dir =
+        std::env::var("GLTF_VALIDATOR_DIR").expect("set GLTF_VALIDATOR_DIR to the npm prefix");
+    let (bytes, _, _) = build();
+    let path = std::env::temp_dir().join(format!("dip_khronos_{}.glb", std::process::id()));
+    std::fs::write(&path, bytes).expect("written");
+    let script = "const v = require('gltf-validator'); const fs = require('fs');\
+        v.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))\
+        .then(r => { console.log(JSON.stringify(r.issues)); })\
+        .catch(e => { console.error(e); process.exit(2); });";
+    let out = std::process::Command::new("node")
+        .arg("-e")
+        .arg(script)
+        .arg(&path)
+        .env("NODE_PATH", std::path::Path::new(&dir).join("node_modules"))
+        .output()
+        .expect("node runs");
+    std::fs::remove_file(&path).ok();
+    assert!(
+        out.status.success(),
+        "validator failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let issues: Value = serde_json::from_slice(&out.stdout).expect("validator JSON");
+    eprintln!("khronos validator: {issues}");
+    for k in ["numErrors", "numWarnings", "numInfos", "numHints"] {
+        assert_eq!(issues[k], 0, "{k}: {issues}");
+    }
+}
