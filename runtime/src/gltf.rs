@@ -5,7 +5,8 @@
 //! (by default -90 degrees about x, see [`ZUP_TO_YUP`]) maps world z to glTF +y and world +y
 //! to glTF -z; all vertex data, joint translations and animation values are written in the
 //! dip world frame, unchanged. glTF's convention is that an asset's front faces +z, so with
-//! the default rotation the body faces -z; [`GlbBuilder::with_root_rotation`] can change it.
+//! the default rotation the body faces -z; `GlbBuilder::new().with_root_rotation(`
+//! [`ZUP_TO_YUP_FRONT_PLUS_Z`]`)` makes it face +z instead.
 //!
 //! The skinned mesh node is a root node of the scene with no transform (as the glTF spec
 //! recommends: its transform is ignored by skinning); its joints are nodes under the
@@ -29,6 +30,15 @@ pub const ZUP_TO_YUP: Quat = Quat::from_xyzw(
     0.0,
     0.0,
     std::f32::consts::FRAC_1_SQRT_2,
+);
+
+/// Alternative root rotation: 180 degrees about glTF y after [`ZUP_TO_YUP`], so the body's
+/// front (world +y) faces glTF +z, the front glTF viewers expect (world +x becomes glTF -x).
+pub const ZUP_TO_YUP_FRONT_PLUS_Z: Quat = Quat::from_xyzw(
+    0.0,
+    std::f32::consts::FRAC_1_SQRT_2,
+    std::f32::consts::FRAC_1_SQRT_2,
+    0.0,
 );
 
 /// Errors from building or writing a glTF file.

@@ -2,7 +2,9 @@
 //! skin and animation say what was given, and skinning the file's data reproduces the pose.
 
 use dip::body::skeleton::{NUM_JOINTS, PARENTS};
-use dip_runtime::gltf::{Animation, GlbBuilder, GltfError, SkinnedMesh, StaticMesh, ZUP_TO_YUP};
+use dip_runtime::gltf::{
+    Animation, GlbBuilder, GltfError, SkinnedMesh, StaticMesh, ZUP_TO_YUP, ZUP_TO_YUP_FRONT_PLUS_Z,
+};
 use glam::{Mat4, Quat, Vec3};
 use serde_json::Value;
 
@@ -866,4 +868,24 @@ fn khronos_validator_reports_no_issues() {
     for k in ["numErrors", "numWarnings", "numInfos", "numHints"] {
         assert_eq!(issues[k], 0, "{k}: {issues}");
     }
+}
+
+#[test]
+fn root_rotations_map_world_up_to_gltf_y_and_front_as_documented() {
+    let close = |a: Vec3, b: Vec3| (a - b).length() < 1e-6;
+    assert!(close(ZUP_TO_YUP * Vec3::Z, Vec3::Y) && close(ZUP_TO_YUP * Vec3::Y, Vec3::NEG_Z));
+    assert!(close(ZUP_TO_YUP * Vec3::X, Vec3::X));
+    let q = ZUP_TO_YUP_FRONT_PLUS_Z;
+    assert!((q.length() - 1.0).abs() < 1e-6);
+    assert!(
+        close(q * Vec3::Z, Vec3::Y)
+            && close(q * Vec3::Y, Vec3::Z)
+            && close(q * Vec3::X, Vec3::NEG_X)
+    );
+    let expected = Quat::from_rotation_y(std::f32::consts::PI) * ZUP_TO_YUP;
+    assert!(q.dot(expected).abs() > 1.0 - 1e-6);
+    let b = GlbBuilder::new().with_root_rotation(q);
+    let rot: Vec<f32> =
+        serde_json::from_value(b.json()["nodes"][0]["rotation"].clone()).expect("rotation");
+    assert!(Quat::from_slice(&rot).dot(q).abs() > 1.0 - 1e-6);
 }

@@ -598,3 +598,18 @@ fn front_side_views_frame_a_tall_box_with_its_skeleton_in_both_tiles() {
         .is_ok()
     );
 }
+
+#[test]
+fn look_at_with_up_parallel_to_the_view_still_gives_an_orthonormal_basis() {
+    let cam = Camera::look_at(
+        Vec3::new(0.0, 0.0, 5.0),
+        Vec3::ZERO,
+        Vec3::Z,
+        Projection::Orthographic { height: 2.0 },
+    );
+    for v in [cam.forward, cam.right, cam.up] {
+        assert!(v.is_finite() && (v.length() - 1.0).abs() < 1e-5, "{v}");
+    }
+    assert!(cam.forward.dot(cam.right).abs() < 1e-6 && cam.forward.dot(cam.up).abs() < 1e-6);
+    assert!(cam.project(Vec3::ZERO, 10, 10).is_some());
+}
