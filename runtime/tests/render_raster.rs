@@ -613,3 +613,49 @@ fn look_at_with_up_parallel_to_the_view_still_gives_an_orthonormal_basis() {
     assert!(cam.forward.dot(cam.right).abs() < 1e-6 && cam.forward.dot(cam.up).abs() < 1e-6);
     assert!(cam.project(Vec3::ZERO, 10, 10).is_some());
 }
+
+#[test]
+fn face_colours_colour_each_face_and_must_match_the_face_count() {
+    let cam = Camera::front(Vec3::ZERO, 5.0, Projection::Orthographic { height: 2.0 });
+    // Two triangles split along a diagonal, 1 m x 1 m at 50 px/m: 2500 pixels, each exactly
+    // once (the top-left rule leaves no gap or overlap on the shared edge).
+    let (v, f) = quad_y(0.0, 0.5);
+    let light = Light {
+        direction: Vec3::Y,
+        ambient: 1.0,
+        diffuse: 0.0,
+    };
+    let mut c = Canvas::new(100, 100, cam, RenderOptions { light, ..opts(1) });
+    c.draw_mesh_face_colors(&v, &f, &[[255, 0, 0], [0, 0, 255]])
+        .expect("one colour per face");
+    let img = c.finish();
+    let reds = img
+        .rgba
+        .chunks_exact(4)
+        .filter(|p| p[..3] == [255, 0, 0])
+        .count();
+    let blues = img
+        .rgba
+        .chunks_exact(4)
+        .filter(|p| p[..3] == [0, 0, 255])
+        .count();
+    assert!(
+        reds > 1000 && blues > 1000 && reds + blues == 2500,
+        "red {reds} blue {blues}"
+    );
+    let mut c = Canvas::new(10, 10, cam, opts(1));
+    let err = c
+        .draw_mesh_face_colors(&v, &f, &[[0, 0, 0]])
+        .expect_err("one colour for two faces");
+    assert!(
+        matches!(
+            err,
+            RenderError::LengthMismatch {
+                expected: 2,
+                got: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
+}

@@ -67,6 +67,16 @@ pub enum RenderError {
         /// What is unsupported.
         what: String,
     },
+    /// Two inputs that must have the same length do not.
+    #[error("{what}: got {got}, expected {expected}")]
+    LengthMismatch {
+        /// Which input.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        got: usize,
+    },
     /// A face or segment refers to a vertex that does not exist.
     #[error("element {element} refers to vertex {index}, but there are only {count} vertices")]
     IndexOutOfRange {
@@ -239,6 +249,37 @@ impl Canvas {
         faces: &[[u32; 3]],
         color: [u8; 3],
     ) -> Result<usize, RenderError> {
+        self.draw_faces(vertices, faces, |_| color)
+    }
+
+    /// Draws a triangle mesh with one colour per face (e.g. to highlight contact or
+    /// penetration), shaded as [`Canvas::draw_mesh`].
+    ///
+    /// # Errors
+    /// [`RenderError::LengthMismatch`] unless there is one colour per face,
+    /// [`RenderError::IndexOutOfRange`] as for [`Canvas::draw_mesh`]; nothing is drawn then.
+    pub fn draw_mesh_face_colors(
+        &mut self,
+        vertices: &[Vec3],
+        faces: &[[u32; 3]],
+        colors: &[[u8; 3]],
+    ) -> Result<usize, RenderError> {
+        if colors.len() != faces.len() {
+            return Err(RenderError::LengthMismatch {
+                what: "face colours",
+                expected: faces.len(),
+                got: colors.len(),
+            });
+        }
+        self.draw_faces(vertices, faces, |i| colors[i])
+    }
+
+    fn draw_faces(
+        &mut self,
+        vertices: &[Vec3],
+        faces: &[[u32; 3]],
+        color_of: impl Fn(usize) -> [u8; 3],
+    ) -> Result<usize, RenderError> {
         check_indices(faces.iter().map(|f| f.as_slice()), vertices.len())?;
         let mut view = std::mem::take(&mut self.view);
         view.clear();
@@ -246,7 +287,7 @@ impl Canvas {
         let light = self.options.light;
         let ldir = light.direction.try_normalize().unwrap_or(Vec3::Z);
         let mut drawn = 0;
-        for f in faces {
+        for (fi, f) in faces.iter().enumerate() {
             let (a, b, c) = (
                 vertices[f[0] as usize],
                 vertices[f[1] as usize],
@@ -268,7 +309,7 @@ impl Canvas {
                 }
             }
             let shade = (light.ambient + light.diffuse * (n.dot(ldir) / len).abs()).clamp(0.0, 1.0);
-            let col = color.map(|c| (c as f32 * shade).round() as u8);
+            let col = color_of(fi).map(|c| (c as f32 * shade).round() as u8);
             let tri = [
                 view[f[0] as usize],
                 view[f[1] as usize],
