@@ -2,7 +2,9 @@
 //! skin and animation say what was given, and skinning the file's data reproduces the pose.
 
 use dip::body::skeleton::{NUM_JOINTS, PARENTS};
-use dip_runtime::gltf::{Animation, GlbBuilder, GltfError, SkinnedMesh, StaticMesh, ZUP_TO_YUP};
+use dip_runtime::gltf::{
+    Animation, GlbBuilder, GltfError, SkinnedMesh, StaticMesh, ZUP_TO_YUP, ZUP_TO_YUP_FRONT_PLUS_Z,
+};
 use glam::{Mat4, Quat, Vec3};
 use serde_json::Value;
 
@@ -830,4 +832,60 @@ fn independent_gltf_reader_loads_and_validates_the_file() {
             _ => panic!("unexpected output kind"),
         }
     }
+}
+
+/// The official Khronos glTF-Validator (npm package `gltf-validator`, 2.0.0-dev.3.10) finds no
+/// errors, warnings, infos or hints in our file. Needs Node.js and the package: run
+/// `npm install --prefix DIR gltf-validator@2.0.0-dev.3.10`, then
+/// `GLTF_VALIDATOR_DIR=DIR cargo test -p dip-runtime --test render_gltf -- --ignored khronos`.
+#[test]
+#[ignore = "needs node and the npm package gltf-validator (GLTF_VALIDATOR_DIR)"]
+fn khronos_validator_reports_no_issues() {
+    let dir =
+        std::env::var("GLTF_VALIDATOR_DIR").expect("set GLTF_VALIDATOR_DIR to the npm prefix");
+    let (bytes, _, _) = build();
+    let path = std::env::temp_dir().join(format!("dip_khronos_{}.glb", std::process::id()));
+    std::fs::write(&path, bytes).expect("written");
+    let script = "const v = require('gltf-validator'); const fs = require('fs');\
+        v.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))\
+        .then(r => { console.log(JSON.stringify(r.issues)); })\
+        .catch(e => { console.error(e); process.exit(2); });";
+    let out = std::process::Command::new("node")
+        .arg("-e")
+        .arg(script)
+        .arg(&path)
+        .env("NODE_PATH", std::path::Path::new(&dir).join("node_modules"))
+        .output()
+        .expect("node runs");
+    std::fs::remove_file(&path).ok();
+    assert!(
+        out.status.success(),
+        "validator failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let issues: Value = serde_json::from_slice(&out.stdout).expect("validator JSON");
+    eprintln!("khronos validator: {issues}");
+    for k in ["numErrors", "numWarnings", "numInfos", "numHints"] {
+        assert_eq!(issues[k], 0, "{k}: {issues}");
+    }
+}
+
+#[test]
+fn root_rotations_map_world_up_to_gltf_y_and_front_as_documented() {
+    let close = |a: Vec3, b: Vec3| (a - b).length() < 1e-6;
+    assert!(close(ZUP_TO_YUP * Vec3::Z, Vec3::Y) && close(ZUP_TO_YUP * Vec3::Y, Vec3::NEG_Z));
+    assert!(close(ZUP_TO_YUP * Vec3::X, Vec3::X));
+    let q = ZUP_TO_YUP_FRONT_PLUS_Z;
+    assert!((q.length() - 1.0).abs() < 1e-6);
+    assert!(
+        close(q * Vec3::Z, Vec3::Y)
+            && close(q * Vec3::Y, Vec3::Z)
+            && close(q * Vec3::X, Vec3::NEG_X)
+    );
+    let expected = Quat::from_rotation_y(std::f32::consts::PI) * ZUP_TO_YUP;
+    assert!(q.dot(expected).abs() > 1.0 - 1e-6);
+    let b = GlbBuilder::new().with_root_rotation(q);
+    let rot: Vec<f32> =
+        serde_json::from_value(b.json()["nodes"][0]["rotation"].clone()).expect("rotation");
+    assert!(Quat::from_slice(&rot).dot(q).abs() > 1.0 - 1e-6);
 }

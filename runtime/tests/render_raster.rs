@@ -502,7 +502,7 @@ fn grid_places_tiles_and_labels() {
     assert_eq!(g.pixel(2, 2 + 20 + 2), Some([0, 0, 255, 255]));
     assert_eq!(g.pixel(0, 0), Some([0, 0, 0, 255]));
     let big = Image::new(80, 40, [255, 255, 255]);
-    let labelled = grid(&[big.clone()], 1, &["T 12"], 0, [0, 0, 0]);
+    let labelled = grid(std::slice::from_ref(&big), 1, &["T 12"], 0, [0, 0, 0]);
     assert_ne!(labelled, big, "label drew nothing");
 }
 
@@ -596,5 +596,66 @@ fn front_side_views_frame_a_tall_box_with_its_skeleton_in_both_tiles() {
             opts(1)
         )
         .is_ok()
+    );
+}
+
+#[test]
+fn look_at_with_up_parallel_to_the_view_still_gives_an_orthonormal_basis() {
+    let cam = Camera::look_at(
+        Vec3::new(0.0, 0.0, 5.0),
+        Vec3::ZERO,
+        Vec3::Z,
+        Projection::Orthographic { height: 2.0 },
+    );
+    for v in [cam.forward, cam.right, cam.up] {
+        assert!(v.is_finite() && (v.length() - 1.0).abs() < 1e-5, "{v}");
+    }
+    assert!(cam.forward.dot(cam.right).abs() < 1e-6 && cam.forward.dot(cam.up).abs() < 1e-6);
+    assert!(cam.project(Vec3::ZERO, 10, 10).is_some());
+}
+
+#[test]
+fn face_colours_colour_each_face_and_must_match_the_face_count() {
+    let cam = Camera::front(Vec3::ZERO, 5.0, Projection::Orthographic { height: 2.0 });
+    // Two triangles split along a diagonal, 1 m x 1 m at 50 px/m: 2500 pixels, each exactly
+    // once (the top-left rule leaves no gap or overlap on the shared edge).
+    let (v, f) = quad_y(0.0, 0.5);
+    let light = Light {
+        direction: Vec3::Y,
+        ambient: 1.0,
+        diffuse: 0.0,
+    };
+    let mut c = Canvas::new(100, 100, cam, RenderOptions { light, ..opts(1) });
+    c.draw_mesh_face_colors(&v, &f, &[[255, 0, 0], [0, 0, 255]])
+        .expect("one colour per face");
+    let img = c.finish();
+    let reds = img
+        .rgba
+        .chunks_exact(4)
+        .filter(|p| p[..3] == [255, 0, 0])
+        .count();
+    let blues = img
+        .rgba
+        .chunks_exact(4)
+        .filter(|p| p[..3] == [0, 0, 255])
+        .count();
+    assert!(
+        reds > 1000 && blues > 1000 && reds + blues == 2500,
+        "red {reds} blue {blues}"
+    );
+    let mut c = Canvas::new(10, 10, cam, opts(1));
+    let err = c
+        .draw_mesh_face_colors(&v, &f, &[[0, 0, 0]])
+        .expect_err("one colour for two faces");
+    assert!(
+        matches!(
+            err,
+            RenderError::LengthMismatch {
+                expected: 2,
+                got: 1,
+                ..
+            }
+        ),
+        "{err}"
     );
 }

@@ -67,6 +67,16 @@ pub enum RenderError {
         /// What is unsupported.
         what: String,
     },
+    /// Two inputs that must have the same length do not.
+    #[error("{what}: got {got}, expected {expected}")]
+    LengthMismatch {
+        /// Which input.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        got: usize,
+    },
     /// A face or segment refers to a vertex that does not exist.
     #[error("element {element} refers to vertex {index}, but there are only {count} vertices")]
     IndexOutOfRange {
@@ -239,6 +249,37 @@ impl Canvas {
         faces: &[[u32; 3]],
         color: [u8; 3],
     ) -> Result<usize, RenderError> {
+        self.draw_faces(vertices, faces, |_| color)
+    }
+
+    /// Draws a triangle mesh with one colour per face (e.g. to highlight contact or
+    /// penetration), shaded as [`Canvas::draw_mesh`].
+    ///
+    /// # Errors
+    /// [`RenderError::LengthMismatch`] unless there is one colour per face,
+    /// [`RenderError::IndexOutOfRange`] as for [`Canvas::draw_mesh`]; nothing is drawn then.
+    pub fn draw_mesh_face_colors(
+        &mut self,
+        vertices: &[Vec3],
+        faces: &[[u32; 3]],
+        colors: &[[u8; 3]],
+    ) -> Result<usize, RenderError> {
+        if colors.len() != faces.len() {
+            return Err(RenderError::LengthMismatch {
+                what: "face colours",
+                expected: faces.len(),
+                got: colors.len(),
+            });
+        }
+        self.draw_faces(vertices, faces, |i| colors[i])
+    }
+
+    fn draw_faces(
+        &mut self,
+        vertices: &[Vec3],
+        faces: &[[u32; 3]],
+        color_of: impl Fn(usize) -> [u8; 3],
+    ) -> Result<usize, RenderError> {
         check_indices(faces.iter().map(|f| f.as_slice()), vertices.len())?;
         let mut view = std::mem::take(&mut self.view);
         view.clear();
@@ -246,7 +287,7 @@ impl Canvas {
         let light = self.options.light;
         let ldir = light.direction.try_normalize().unwrap_or(Vec3::Z);
         let mut drawn = 0;
-        for f in faces {
+        for (fi, f) in faces.iter().enumerate() {
             let (a, b, c) = (
                 vertices[f[0] as usize],
                 vertices[f[1] as usize],
@@ -268,7 +309,7 @@ impl Canvas {
                 }
             }
             let shade = (light.ambient + light.diffuse * (n.dot(ldir) / len).abs()).clamp(0.0, 1.0);
-            let col = color.map(|c| (c as f32 * shade).round() as u8);
+            let col = color_of(fi).map(|c| (c as f32 * shade).round() as u8);
             let tri = [
                 view[f[0] as usize],
                 view[f[1] as usize],
@@ -382,14 +423,14 @@ impl Canvas {
                     let row = (y * ss + sy) * self.iw as usize;
                     for sx in 0..ss {
                         let c = self.color[row + x * ss + sx];
-                        for k in 0..3 {
-                            acc[k] += c[k] as u32;
+                        for (a, &ck) in acc.iter_mut().zip(&c) {
+                            *a += ck as u32;
                         }
                     }
                 }
                 let i = (y * self.w as usize + x) * 4;
-                for k in 0..3 {
-                    img.rgba[i + k] = ((acc[k] + n / 2) / n) as u8;
+                for (o, a) in img.rgba[i..i + 3].iter_mut().zip(acc) {
+                    *o = ((a + n / 2) / n) as u8;
                 }
             }
         }
@@ -498,24 +539,45 @@ impl Canvas {
         let keys = [p0.key as f64, p1.key as f64, p2.key as f64];
         let passes = |e: f64, tl: bool| e > 0.0 || (e == 0.0 && tl);
         for y in y0..=y1 {
-            let mut e = row;
-            let base = y as usize * self.iw as usize;
-            for x in x0..=x1 {
-                if passes(e[0], top_left[0])
-                    && passes(e[1], top_left[1])
-                    && passes(e[2], top_left[2])
-                {
-                    let key = ((e[0] * keys[0] + e[1] * keys[1] + e[2] * keys[2]) * inv) as f32;
-                    let i = base + x as usize;
-                    if !depth_test {
-                        self.color[i] = col;
-                    } else if key > self.depth[i] {
-                        self.depth[i] = key;
-                        self.color[i] = col;
-                    }
+            // Each edge function is affine in x along the row: e_k(x) = row_k - dy_k (x - x0).
+            // Narrow the scan to the span where all three can pass (one pixel of slack on
+            // each side; the exact test below decides).
+            let (mut lo, mut hi) = (x0, x1);
+            let mut empty = false;
+            for k in 0..3 {
+                let dy = dys[k];
+                if dy > 0.0 {
+                    let lim = x0 as f64 + row[k] / dy;
+                    hi = hi.min(lim.floor() as i64 + 1);
+                } else if dy < 0.0 {
+                    let lim = x0 as f64 + row[k] / dy;
+                    lo = lo.max(lim.ceil() as i64 - 1);
+                } else if !passes(row[k], top_left[k]) {
+                    empty = true;
                 }
-                for k in 0..3 {
-                    e[k] -= dys[k];
+            }
+            if !empty && lo <= hi {
+                let base = y as usize * self.iw as usize;
+                for x in lo..=hi {
+                    let dx = (x - x0) as f64;
+                    let e = [
+                        row[0] - dys[0] * dx,
+                        row[1] - dys[1] * dx,
+                        row[2] - dys[2] * dx,
+                    ];
+                    if passes(e[0], top_left[0])
+                        && passes(e[1], top_left[1])
+                        && passes(e[2], top_left[2])
+                    {
+                        let key = ((e[0] * keys[0] + e[1] * keys[1] + e[2] * keys[2]) * inv) as f32;
+                        let i = base + x as usize;
+                        if !depth_test {
+                            self.color[i] = col;
+                        } else if key > self.depth[i] {
+                            self.depth[i] = key;
+                            self.color[i] = col;
+                        }
+                    }
                 }
             }
             for k in 0..3 {
