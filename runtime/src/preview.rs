@@ -11,7 +11,7 @@ use dip::motion::interp::interpolate_frames;
 use dip::motion::rotation::aa_to_quat;
 use glam::{Quat, Vec3};
 
-use crate::gltf::{Animation, GlbBuilder, SkinnedMesh};
+use crate::gltf::{Animation, GlbBuilder, SkinnedMesh, ZUP_TO_YUP_FRONT_PLUS_Z};
 use crate::render::{MeshRef, RenderOptions, SkeletonRef, front_side_views};
 
 /// Skin colour of the preview body.
@@ -133,7 +133,8 @@ pub fn write_body_glb(body: &BodyModel, keys: &[[f32; POSE_DIM]], path: &Path) -
         joint_names: &JOINT_NAMES,
         color: BODY_COLOR,
     };
-    let mut b = GlbBuilder::new();
+    // Face glTF viewers' default camera (+z front) rather than showing the back.
+    let mut b = GlbBuilder::new().with_root_rotation(ZUP_TO_YUP_FRONT_PLUS_Z);
     b.add_skinned_mesh(&mesh, Some(&anim))?;
     b.write(path)
         .with_context(|| format!("writing {}", path.display()))?;
