@@ -1,1 +1,11 @@
 //! Tasks: sub-tasks, goal placement on furniture, the long-horizon loop.
+//!
+//! - [`subtask`]: what one sub-task is ([`SubTask`]: an [`Action`] and its [`Target`]) and
+//!   a Rust API to build them.
+//! - [`text`]: the small text form, `"walk to sofa; sit on sofa; lie on bed; get up"`.
+
+pub mod subtask;
+pub mod text;
+
+pub use subtask::{Action, SubTask, SubTaskError, Target};
+pub use text::{TaskFileError, TaskParseError, format_task, parse_task, parse_task_file};
