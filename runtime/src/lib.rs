@@ -5,3 +5,5 @@
 #![deny(missing_docs)]
 
 pub mod render;
+pub mod profile;
+pub mod stream;
