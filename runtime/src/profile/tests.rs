@@ -185,7 +185,11 @@ fn table_lists_stages_with_values_and_their_units() {
         lines[1].starts_with("fk") && lines[1].contains("3.00 ms"),
         "{table}"
     );
-    assert!(lines[1].contains("2.00 us"), "{table}");
+    assert!(lines[1].contains("1.00 ms"), "mean: {table}");
+    assert!(
+        lines[1].contains("2.02 us"),
+        "p50 = midpoint of bucket [1984, 2047]: {table}"
+    );
     assert!(
         lines[2].starts_with("queue_depth") && lines[2].contains("2.0"),
         "{table}"
