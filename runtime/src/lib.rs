@@ -7,3 +7,5 @@
 pub mod gltf;
 pub mod preview;
 pub mod render;
+pub mod profile;
+pub mod stream;
