@@ -643,30 +643,22 @@ mod tests {
         }
     }
 
-    #[test]
-    fn vjp_matches_central_finite_differences_on_every_input_dimension() {
-        let mut rng = Rng(42);
-        let body = synthetic_body(&mut rng, 200);
-        let fk = ForwardKinematics::new(&body);
-        let frames = 3;
-        // Mix of tiny, moderate and large rotations (up to ~2.6 rad per axis).
-        let mut poses = random_clip(&mut rng, frames, 1.5);
-        for v in poses.iter_mut().step_by(7) {
-            *v *= 1e-3;
-        }
-        let nj = frames * NUM_JOINTS;
-        let wj: Vec<Vec3> = (0..nj).map(|_| rng.vec3()).collect();
+    /// Checks the analytic f32 VJP of `L = <wj, joints> + <wm, markers>` against central
+    /// differences of the float64 reference (h = 1e-6: no f32 rounding noise) on every input
+    /// dimension; returns the worst relative error.
+    fn check_vjp_against_fd(body: &BodyModel, poses: &[f32], rng: &mut Rng) -> f64 {
+        let fk = ForwardKinematics::new(body);
+        let frames = poses.len() / POSE_DIM;
+        let wj: Vec<Vec3> = (0..frames * NUM_JOINTS).map(|_| rng.vec3()).collect();
         let wm: Vec<Vec3> = (0..frames * fk.markers.len()).map(|_| rng.vec3()).collect();
-        // Analytic f32 VJP.
         let mut st = FkState::with_capacity(frames);
-        fk.forward(&poses, &mut st);
+        fk.forward(poses, &mut st);
         let mut grad = FkGrad::with_capacity(frames);
         let mut an = vec![0.0f32; poses.len()];
         fk.vjp(&st, &wj, &wm, &mut grad, &mut an);
-        // Central differences of the float64 reference (h = 1e-6: no f32 rounding noise).
         let w: Vec<glam::DVec3> = wj.iter().chain(&wm).map(|v| v.as_dvec3()).collect();
         let loss = |p: &[f64]| -> f64 {
-            reference_fk_f64(&body, p)
+            reference_fk_f64(body, p)
                 .iter()
                 .zip(&w)
                 .map(|(a, b)| a.dot(*b))
@@ -691,8 +683,22 @@ mod tests {
                 an[i]
             );
         }
-        eprintln!("worst relative error over {} dims: {worst:e}", pd.len());
+        worst
     }
+
+    #[test]
+    fn vjp_matches_central_finite_differences_on_every_input_dimension() {
+        let mut rng = Rng(42);
+        let body = synthetic_body(&mut rng, 200);
+        // Mix of tiny, moderate and large rotations (up to ~2.6 rad per axis).
+        let mut poses = random_clip(&mut rng, 3, 1.5);
+        for v in poses.iter_mut().step_by(7) {
+            *v *= 1e-3;
+        }
+        let worst = check_vjp_against_fd(&body, &poses, &mut rng);
+        eprintln!("worst relative error over {} dims: {worst:e}", poses.len());
+    }
+
     #[test]
     fn rest_pose_of_the_shipped_body_reproduces_its_joint_centres_and_markers() {
         let body = BodyModel::embedded();
@@ -717,42 +723,9 @@ mod tests {
 
     #[test]
     fn vjp_on_the_shipped_body_matches_finite_differences() {
-        let body = BodyModel::embedded();
-        let fk = ForwardKinematics::new(body);
         let mut rng = Rng(9);
-        let frames = 2;
-        let poses = random_clip(&mut rng, frames, 1.0);
-        let wj: Vec<Vec3> = (0..frames * NUM_JOINTS).map(|_| rng.vec3()).collect();
-        let wm: Vec<Vec3> = (0..frames * fk.markers.len()).map(|_| rng.vec3()).collect();
-        let mut st = FkState::with_capacity(frames);
-        fk.forward(&poses, &mut st);
-        let mut grad = FkGrad::with_capacity(frames);
-        let mut an = vec![0.0f32; poses.len()];
-        fk.vjp(&st, &wj, &wm, &mut grad, &mut an);
-        let w: Vec<glam::DVec3> = wj.iter().chain(&wm).map(|v| v.as_dvec3()).collect();
-        let loss = |p: &[f64]| -> f64 {
-            reference_fk_f64(body, p)
-                .iter()
-                .zip(&w)
-                .map(|(a, b)| a.dot(*b))
-                .sum()
-        };
-        let pd: Vec<f64> = poses.iter().map(|&v| v as f64).collect();
-        let rms = (an.iter().map(|g| (*g as f64).powi(2)).sum::<f64>() / an.len() as f64).sqrt();
-        for i in 0..pd.len() {
-            let mut p = pd.clone();
-            p[i] += 1e-6;
-            let lp = loss(&p);
-            p[i] -= 2e-6;
-            let lm = loss(&p);
-            let fd = (lp - lm) / 2e-6;
-            let rel = (fd - an[i] as f64).abs() / (an[i].abs() as f64).max(0.05 * rms);
-            assert!(
-                rel < 1e-3,
-                "dim {i}: fd {fd} analytic {} (rel {rel})",
-                an[i]
-            );
-        }
+        let poses = random_clip(&mut rng, 2, 1.0);
+        check_vjp_against_fd(BodyModel::embedded(), &poses, &mut rng);
     }
 
     #[test]
