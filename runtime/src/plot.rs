@@ -242,7 +242,13 @@ fn fmt_tick(v: f64) -> String {
 
 /// Frame, title, y axis with 5 ticks over `[0, ymax]`, legend; returns the plot area
 /// `(x0, y0, x1, y1)` in pixels.
-fn axes(c: &mut Canvas, title: &str, y_label: &str, ymax: f64, legend: &[&str]) -> (i64, i64, i64, i64) {
+fn axes(
+    c: &mut Canvas,
+    title: &str,
+    y_label: &str,
+    ymax: f64,
+    legend: &[&str],
+) -> (i64, i64, i64, i64) {
     let (x0, y0, x1, y1) = (LEFT, TOP, W as i64 - RIGHT, H as i64 - BOTTOM);
     c.text(LEFT, 10, title, 3, BLACK);
     for k in 0..=5 {
@@ -287,7 +293,13 @@ pub fn bar_chart(title: &str, y_label: &str, categories: &[&str], series: &[Seri
             .fold(0.0, f64::max),
     );
     let legend: Vec<&str> = series.iter().map(|s| s.label.as_str()).collect();
-    let (x0, y0, x1, y1) = axes(&mut c, title, y_label, ymax, if series.len() > 1 { &legend } else { &[] });
+    let (x0, y0, x1, y1) = axes(
+        &mut c,
+        title,
+        y_label,
+        ymax,
+        if series.len() > 1 { &legend } else { &[] },
+    );
     let ng = categories.len().max(1) as i64;
     let gw = (x1 - x0) / ng;
     let ns = series.len().max(1) as i64;
@@ -300,7 +312,13 @@ pub fn bar_chart(title: &str, y_label: &str, categories: &[&str], series: &[Seri
             let bx = gx + si as i64 * bw;
             c.fill_rect(bx, y1 - h, bx + bw - 1, y1, PALETTE[si % PALETTE.len()]);
             let t = fmt_tick(v);
-            c.text(bx + (bw - Canvas::text_width(&t, 1)) / 2, y1 - h - 7, &t, 1, BLACK);
+            c.text(
+                bx + (bw - Canvas::text_width(&t, 1)) / 2,
+                y1 - h - 7,
+                &t,
+                1,
+                BLACK,
+            );
         }
         let tw = Canvas::text_width(cat, 2);
         c.text(x0 + g as i64 * gw + (gw - tw) / 2, y1 + 8, cat, 2, BLACK);
@@ -310,7 +328,14 @@ pub fn bar_chart(title: &str, y_label: &str, categories: &[&str], series: &[Seri
 
 /// Histograms of several series over `bins` equal bins of `[lo, hi]` (values outside are
 /// clamped into the end bins), drawn as step lines of the fraction of each series per bin.
-pub fn histogram(title: &str, x_label: &str, series: &[Series], bins: usize, lo: f64, hi: f64) -> Canvas {
+pub fn histogram(
+    title: &str,
+    x_label: &str,
+    series: &[Series],
+    bins: usize,
+    lo: f64,
+    hi: f64,
+) -> Canvas {
     let bins = bins.max(1);
     let hists: Vec<Vec<f64>> = series
         .iter()
@@ -351,7 +376,13 @@ pub fn histogram(title: &str, x_label: &str, series: &[Series], bins: usize, lo:
         let t = fmt_tick(v);
         c.text(x - Canvas::text_width(&t, 2) / 2, y1 + 8, &t, 2, BLACK);
     }
-    c.text(x0 + (x1 - x0 - Canvas::text_width(x_label, 2)) / 2, y1 + 30, x_label, 2, BLACK);
+    c.text(
+        x0 + (x1 - x0 - Canvas::text_width(x_label, 2)) / 2,
+        y1 + 30,
+        x_label,
+        2,
+        BLACK,
+    );
     let _ = WHITE;
     c
 }

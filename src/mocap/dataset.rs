@@ -231,6 +231,22 @@ pub fn final_action(keywords: ActionLabels, content: Option<Action>) -> Option<A
     content.filter(|&a| keywords.contains(a))
 }
 
+/// Splits camelCase words ("SlowWalk" -> "Slow Walk") so that keyword labelling
+/// ([`super::index::label_actions`], which matches word starts) sees them: subject 105's
+/// descriptions are written that way.
+pub fn split_camel_case(description: &str) -> String {
+    let mut out = String::with_capacity(description.len() + 8);
+    let mut prev_lower = false;
+    for c in description.chars() {
+        if c.is_ascii_uppercase() && prev_lower {
+            out.push(' ');
+        }
+        prev_lower = c.is_ascii_lowercase();
+        out.push(c);
+    }
+    out
+}
+
 /// The action code written to the dataset: 0 locomotion, 1 sit, 2 lie.
 pub fn action_code(a: Action) -> i32 {
     match a {
@@ -299,7 +315,9 @@ pub fn make_hints(
 ) -> usize {
     let s = joints.len() / NUM_JOINTS;
     assert!(
-        joints.len() == s * NUM_JOINTS && hint.len() == 3 * joints.len() && mask.len() == joints.len(),
+        joints.len() == s * NUM_JOINTS
+            && hint.len() == 3 * joints.len()
+            && mask.len() == joints.len(),
         "hint buffers must be S x 22 x 3 and S x 22"
     );
     assert!(rule.max_frames >= rule.min_frames, "empty hint rule");
@@ -330,9 +348,16 @@ pub fn make_hints(
 ///
 /// # Panics
 /// If `poses.len()` is not `keep.len() * S * 69` for a whole `S`.
-pub fn pose_stats(poses: &[f32], keep: &[bool], min_std: f32) -> ([f32; POSE_DIM], [f32; POSE_DIM]) {
+pub fn pose_stats(
+    poses: &[f32],
+    keep: &[bool],
+    min_std: f32,
+) -> ([f32; POSE_DIM], [f32; POSE_DIM]) {
     let n = keep.len();
-    assert!(n == 0 || poses.len() % (n * POSE_DIM) == 0, "poses must be N x S x 69");
+    assert!(
+        n == 0 || poses.len() % (n * POSE_DIM) == 0,
+        "poses must be N x S x 69"
+    );
     let per = if n == 0 { 0 } else { poses.len() / n };
     let mut sum = [0f64; POSE_DIM];
     let mut sq = [0f64; POSE_DIM];
@@ -383,7 +408,11 @@ pub fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
         [one] => format!("({one},)"),
         _ => format!(
             "({})",
-            shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     };
     let mut dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {dims}, }}");
@@ -414,7 +443,9 @@ pub fn parse_npy_header(bytes: &[u8], file: &str) -> Result<(String, Vec<usize>,
         return Err(bad("version is not 1.0"));
     }
     let hl = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
-    let dict = bytes.get(10..10 + hl).ok_or_else(|| bad("header truncated"))?;
+    let dict = bytes
+        .get(10..10 + hl)
+        .ok_or_else(|| bad("header truncated"))?;
     let dict = std::str::from_utf8(dict).map_err(|_| bad("header is not UTF-8"))?;
     let field = |key: &str| -> Result<&str, NpyError> {
         let k = format!("'{key}':");
@@ -422,19 +453,26 @@ pub fn parse_npy_header(bytes: &[u8], file: &str) -> Result<(String, Vec<usize>,
         Ok(dict[at + k.len()..].trim_start())
     };
     let d = field("descr")?;
-    let d = d.strip_prefix('\'').ok_or_else(|| bad("descr not quoted"))?;
+    let d = d
+        .strip_prefix('\'')
+        .ok_or_else(|| bad("descr not quoted"))?;
     let descr = d[..d.find('\'').ok_or_else(|| bad("descr not closed"))?].to_owned();
     if !field("fortran_order")?.starts_with("False") {
         return Err(bad("fortran_order is not False"));
     }
     let sh = field("shape")?;
-    let sh = sh.strip_prefix('(').ok_or_else(|| bad("shape not a tuple"))?;
+    let sh = sh
+        .strip_prefix('(')
+        .ok_or_else(|| bad("shape not a tuple"))?;
     let sh = &sh[..sh.find(')').ok_or_else(|| bad("shape not closed"))?];
     let shape = sh
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse::<usize>().map_err(|_| bad("shape entry not an integer")))
+        .map(|s| {
+            s.parse::<usize>()
+                .map_err(|_| bad("shape entry not an integer"))
+        })
         .collect::<Result<Vec<_>, _>>()?;
     Ok((descr, shape, 10 + hl))
 }
@@ -492,7 +530,10 @@ mod tests {
         assert_ne!(m, poses);
         let mut mm = m.clone();
         mirror_poses(&mut mm);
-        assert_eq!(mm, poses, "mirroring twice must give the input back exactly");
+        assert_eq!(
+            mm, poses,
+            "mirroring twice must give the input back exactly"
+        );
 
         let (mut s0, mut s1) = (FkState::with_capacity(6), FkState::with_capacity(6));
         fk.forward(&poses, &mut s0);
@@ -504,7 +545,10 @@ mod tests {
             .zip(s1.joints())
             .map(|(a, b)| (*a - *b).length())
             .fold(0.0f32, f32::max);
-        assert!(err < 1e-5, "mirrored FK differs from reflected FK by {err} m");
+        assert!(
+            err < 1e-5,
+            "mirrored FK differs from reflected FK by {err} m"
+        );
         let mut back = reflected.clone();
         mirror_joints(&mut back);
         assert_eq!(back, s0.joints());
@@ -532,13 +576,22 @@ mod tests {
         let mut hint = vec![9.0f32; CLIP_LEN * NUM_JOINTS * 3];
         let mut mask = vec![9u8; CLIP_LEN * NUM_JOINTS];
         for _ in 0..50 {
-            let k = make_hints(&joints, &HintRule::default(), &mut rng, &mut hint, &mut mask);
+            let k = make_hints(
+                &joints,
+                &HintRule::default(),
+                &mut rng,
+                &mut hint,
+                &mut mask,
+            );
             assert!((1..=4).contains(&k));
             assert_eq!(mask.iter().filter(|&&m| m == 1).count(), k);
             assert!(mask.iter().all(|&m| m <= 1));
             for f in 0..CLIP_LEN {
                 let row = &mask[f * NUM_JOINTS..(f + 1) * NUM_JOINTS];
-                assert!(row.iter().filter(|&&m| m == 1).count() <= 1, "one joint per frame");
+                assert!(
+                    row.iter().filter(|&&m| m == 1).count() <= 1,
+                    "one joint per frame"
+                );
             }
             for (i, &m) in mask.iter().enumerate() {
                 let h = &hint[3 * i..3 * i + 3];
@@ -551,8 +604,20 @@ mod tests {
         }
         // Seeded: the same seed gives the same hints.
         let (mut h2, mut m2) = (hint.clone(), mask.clone());
-        make_hints(&joints, &HintRule::default(), &mut SplitMix64::new(5), &mut hint, &mut mask);
-        make_hints(&joints, &HintRule::default(), &mut SplitMix64::new(5), &mut h2, &mut m2);
+        make_hints(
+            &joints,
+            &HintRule::default(),
+            &mut SplitMix64::new(5),
+            &mut hint,
+            &mut mask,
+        );
+        make_hints(
+            &joints,
+            &HintRule::default(),
+            &mut SplitMix64::new(5),
+            &mut h2,
+            &mut m2,
+        );
         assert_eq!((hint, mask), (h2, m2));
     }
 
@@ -595,37 +660,70 @@ mod tests {
         let rest = BodyModel::embedded().rest_joints;
         // Walking: the rest pose translated 1.2 m/s along y.
         let walk: Vec<Vec3> = (0..40)
-            .flat_map(|f| rest.iter().map(move |&p| p + Vec3::Y * (1.2 * f as f32 / 40.0)))
+            .flat_map(|f| {
+                rest.iter()
+                    .map(move |&p| p + Vec3::Y * (1.2 * f as f32 / 40.0))
+            })
             .collect();
         let st = content_stats(&walk, 40.0, &rule);
         assert!((st.speed_mean - 1.2).abs() < 1e-3);
         assert_eq!(content_action(&st, &rule), Some(Action::Locomotion));
         // Standing still: nothing.
         let stand: Vec<Vec3> = (0..40).flat_map(|_| rest).collect();
-        assert_eq!(content_action(&content_stats(&stand, 40.0, &rule), &rule), None);
+        assert_eq!(
+            content_action(&content_stats(&stand, 40.0, &rule), &rule),
+            None
+        );
         // Seated: thighs horizontal, pelvis at 0.5 m.
         let mut seat = rest;
         let dz = 0.5 - rest[joint::PELVIS].z;
         for p in seat.iter_mut() {
             p.z += dz;
         }
-        for (h, k) in [(joint::LEFT_HIP, joint::LEFT_KNEE), (joint::RIGHT_HIP, joint::RIGHT_KNEE)] {
+        for (h, k) in [
+            (joint::LEFT_HIP, joint::LEFT_KNEE),
+            (joint::RIGHT_HIP, joint::RIGHT_KNEE),
+        ] {
             seat[k] = seat[h] + Vec3::new(0.0, 0.42, 0.0);
         }
         let sit: Vec<Vec3> = (0..40).flat_map(|_| seat).collect();
-        assert_eq!(content_action(&content_stats(&sit, 40.0, &rule), &rule), Some(Action::Sit));
+        assert_eq!(
+            content_action(&content_stats(&sit, 40.0, &rule), &rule),
+            Some(Action::Sit)
+        );
         // Lying on the back: the body rotated 90 degrees about x, pelvis at 0.1 m.
         let r = glam::Mat3::from_rotation_x(-core::f32::consts::FRAC_PI_2);
         let pel = rest[joint::PELVIS];
         let lying: Vec<Vec3> = (0..40)
             .flat_map(|_| rest.map(|p| r * (p - pel) + Vec3::new(0.0, 0.0, 0.1)))
             .collect();
-        assert_eq!(content_action(&content_stats(&lying, 40.0, &rule), &rule), Some(Action::Lie));
+        assert_eq!(
+            content_action(&content_stats(&lying, 40.0, &rule), &rule),
+            Some(Action::Lie)
+        );
         // The keyword gate.
-        let kw = ActionLabels { locomotion: true, sit: false, lie: false };
-        assert_eq!(final_action(kw, Some(Action::Locomotion)), Some(Action::Locomotion));
+        let kw = ActionLabels {
+            locomotion: true,
+            sit: false,
+            lie: false,
+        };
+        assert_eq!(
+            final_action(kw, Some(Action::Locomotion)),
+            Some(Action::Locomotion)
+        );
         assert_eq!(final_action(kw, Some(Action::Sit)), None);
-        assert_eq!(final_action(ActionLabels::default(), Some(Action::Sit)), None);
+        assert_eq!(
+            final_action(ActionLabels::default(), Some(Action::Sit)),
+            None
+        );
+    }
+
+    #[test]
+    fn camel_case_descriptions_get_their_keywords() {
+        assert_eq!(split_camel_case("SlowWalk"), "Slow Walk");
+        assert_eq!(split_camel_case("walk, veer left"), "walk, veer left");
+        assert!(crate::mocap::index::label_actions(&split_camel_case("NormalWalk")).locomotion);
+        assert!(!crate::mocap::index::label_actions("NormalWalk").locomotion);
     }
 
     #[test]

@@ -2,8 +2,8 @@
 //!
 //! ```text
 //! dip-dataset --bvh-dir DIR [--bvh-dir DIR...] [--index cmu-index.tsv] --out DIR
-//!             [--plots DIR] [--seed N] [--stride 20] [--test-subjects 8,14]
-//!             [--val-subjects 7,15] [--metres-per-unit 0.056444] [--tpose auto|skip|keep]
+//!             [--plots DIR] [--seed N] [--stride 20] [--test-subjects 9,14]
+//!             [--val-subjects 5,6,7,8,15,16] [--metres-per-unit 0.056444] [--tpose auto|skip|keep]
 //!             [--default-action loco|sit|lie] [--max-files N]
 //! ```
 //!
@@ -22,9 +22,8 @@ use dip::body::fk::{FkState, ForwardKinematics};
 use dip::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, joint};
 use dip::mocap::bvh::Bvh;
 use dip::mocap::dataset::{
-    self, CLIP_LEN, ContentRule, HintRule, SplitMix64, action_code, content_action,
-    content_stats, final_action, make_hints, mirror_joints, mirror_poses, pose_stats,
-    reverse_clip, window_starts,
+    self, CLIP_LEN, ContentRule, HintRule, SplitMix64, action_code, content_action, content_stats,
+    final_action, make_hints, mirror_joints, mirror_poses, pose_stats, reverse_clip, window_starts,
 };
 use dip::mocap::index::{Action, ActionLabels, label_actions, read_cmu_index};
 use dip::mocap::resample::RotationClip;
@@ -66,7 +65,11 @@ const USAGE: &str = "usage: dip-dataset --bvh-dir DIR [--bvh-dir DIR...] [--inde
 fn subjects(s: &str) -> Result<Vec<i32>> {
     s.split(',')
         .filter(|t| !t.is_empty())
-        .map(|t| t.trim().parse::<i32>().with_context(|| format!("subject '{t}'")))
+        .map(|t| {
+            t.trim()
+                .parse::<i32>()
+                .with_context(|| format!("subject '{t}'"))
+        })
         .collect()
 }
 
@@ -78,8 +81,8 @@ fn parse_args() -> Result<Args> {
         plots: None,
         seed: 0,
         stride: dataset::STRIDE,
-        test: vec![8, 14],
-        val: vec![7, 15],
+        test: vec![9, 14],
+        val: vec![5, 6, 7, 8, 15, 16],
         scale: dip::mocap::euler::CMU_METRES_PER_UNIT,
         tpose: TPose::Auto,
         default_action: None,
@@ -87,7 +90,10 @@ fn parse_args() -> Result<Args> {
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
-        let mut v = || it.next().with_context(|| format!("{k} needs a value\n{USAGE}"));
+        let mut v = || {
+            it.next()
+                .with_context(|| format!("{k} needs a value\n{USAGE}"))
+        };
         match k.as_str() {
             "--bvh-dir" => a.bvh_dirs.push(v()?.into()),
             "--index" => a.index = Some(v()?.into()),
@@ -147,26 +153,29 @@ fn collect_bvh(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-/// cgspeed files start with an added T-pose frame whose rotation values are all integers.
-fn has_tpose_frame(bvh: &Bvh) -> bool {
-    let (Some(f0), Some(f1)) = (bvh.frame(0), bvh.frame(1)) else {
-        return false;
-    };
-    let rot_values = |f: &[f32]| -> Vec<f32> {
-        bvh.joints()
-            .iter()
-            .flat_map(|j| {
-                j.channels
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, c)| c.is_rotation())
-                    .map(move |(k, _)| j.first_channel + k)
-            })
-            .filter_map(|i| f.get(i).copied())
-            .collect()
-    };
-    let int = |v: &f32| (v - v.round()).abs() < 1e-6;
-    rot_values(f0).iter().all(int) && !rot_values(f1).iter().all(int)
+/// Leading frames to skip: cgspeed files start with an added T-pose frame (and a few with
+/// all-zero frames after it) whose rotation values are all integers; a real captured frame
+/// never is. Returns the length of that leading run (0 if the whole file is such frames).
+fn leading_padding_frames(bvh: &Bvh) -> usize {
+    let rot_idx: Vec<usize> = bvh
+        .joints()
+        .iter()
+        .flat_map(|j| {
+            j.channels
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.is_rotation())
+                .map(move |(k, _)| j.first_channel + k)
+        })
+        .collect();
+    let int = |v: f32| (v - v.round()).abs() < 1e-6;
+    let run = (0..bvh.n_frames())
+        .take_while(|&f| {
+            bvh.frame(f)
+                .is_some_and(|fr| rot_idx.iter().all(|&i| fr.get(i).is_some_and(|&v| int(v))))
+        })
+        .count();
+    if run == bvh.n_frames() { 0 } else { run }
 }
 
 struct Source {
@@ -176,7 +185,7 @@ struct Source {
     description: String,
     keywords: ActionLabels,
     frames40: usize,
-    skipped_tpose: bool,
+    skipped_frames: usize,
     leg_ratio: f32,
     floor_shift: f32,
     windows: usize,
@@ -223,8 +232,8 @@ impl Clips {
         for f in 0..CLIP_LEN {
             let p = joints[f * NUM_JOINTS + joint::PELVIS];
             self.pelvis_h.push(p.z);
-            let q = joints[f.saturating_sub(1).max(if f == 0 { 1 } else { 0 }) * NUM_JOINTS
-                + joint::PELVIS];
+            let q = joints
+                [f.saturating_sub(1).max(if f == 0 { 1 } else { 0 }) * NUM_JOINTS + joint::PELVIS];
             self.speed.push((p - q).truncate().length() * FPS);
         }
         self.contact.push(contact_score(&joints, rest_foot));
@@ -251,7 +260,11 @@ fn contact_score(joints: &[Vec3], rest_foot: f32) -> f32 {
     let s = joints.len() / NUM_JOINTS;
     let mut sum = 0.0;
     for f in 0..s {
-        let g = if f + 1 < s { f + 1 } else { f.saturating_sub(1) };
+        let g = if f + 1 < s {
+            f + 1
+        } else {
+            f.saturating_sub(1)
+        };
         let mut min_v = f32::INFINITY;
         let mut min_h = f32::INFINITY;
         for &j in &FOOT_JOINTS {
@@ -280,7 +293,11 @@ impl Run {
         self.max = self.max.max(v);
     }
     fn mean(&self) -> f64 {
-        if self.n == 0 { 0.0 } else { self.sum / self.n as f64 }
+        if self.n == 0 {
+            0.0
+        } else {
+            self.sum / self.n as f64
+        }
     }
 }
 
@@ -290,6 +307,10 @@ fn quantile(v: &mut [f32], q: f64) -> f32 {
     }
     v.sort_by(f32::total_cmp);
     v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn rt_joint_name(_src: &str, k: usize, names: &[String]) -> String {
+    names.get(k).cloned().unwrap_or_else(|| format!("#{k}"))
 }
 
 fn json_str(s: &str) -> String {
@@ -309,7 +330,13 @@ fn json_str(s: &str) -> String {
     o
 }
 
-fn write_array(dir: &Path, name: &str, descr: &str, shape: &[usize], bytes_of: impl Fn(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+fn write_array(
+    dir: &Path,
+    name: &str,
+    descr: &str,
+    shape: &[usize],
+    bytes_of: impl Fn(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<()> {
     let p = dir.join(name);
     let f = fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?;
     let mut w = BufWriter::with_capacity(1 << 20, f);
@@ -329,7 +356,9 @@ fn write_f32(dir: &Path, name: &str, shape: &[usize], v: &[f32]) -> Result<()> {
 }
 
 fn write_i32(dir: &Path, name: &str, v: &[i32]) -> Result<()> {
-    write_array(dir, name, "<i4", &[v.len()], |w| w.write_all(&dataset::i32_le_bytes(v)))
+    write_array(dir, name, "<i4", &[v.len()], |w| {
+        w.write_all(&dataset::i32_le_bytes(v))
+    })
 }
 
 fn write_u8(dir: &Path, name: &str, descr: &str, shape: &[usize], v: &[u8]) -> Result<()> {
@@ -368,10 +397,15 @@ fn main() -> Result<()> {
     let mut bone_err = [Run::default(); NUM_JOINTS];
     let mut pos_err = [Run::default(); NUM_JOINTS];
     let mut loco_foot: Vec<f32> = Vec::new();
+    let mut loco_ankle: Vec<f32> = Vec::new();
+    let mut loco_toe: Vec<f32> = Vec::new();
     let mut jumps_all: Vec<f32> = Vec::new();
     let mut jump_max = (0.0f32, String::new(), 0usize);
     let mut lr_worst = (0.0f32, String::new());
     let mut lr_sources = 0usize;
+    let mut jump_joints: BTreeMap<&str, usize> = BTreeMap::new();
+    let mut bvh_jump_joints: BTreeMap<String, usize> = BTreeMap::new();
+    let mut jump_clips: BTreeMap<String, usize> = BTreeMap::new();
     let mut st = FkState::with_capacity(4096);
     let mut bp = BvhPose::default();
     let mut frames_total = 0usize;
@@ -382,7 +416,10 @@ fn main() -> Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         if !seen.insert(clip_id.clone()) {
-            failures.push(format!("{}: duplicate clip id {clip_id}, skipped", path.display()));
+            failures.push(format!(
+                "{}: duplicate clip id {clip_id}, skipped",
+                path.display()
+            ));
             continue;
         }
         let bvh = match Bvh::from_path(path) {
@@ -393,7 +430,7 @@ fn main() -> Result<()> {
             }
         };
         let skip = match args.tpose {
-            TPose::Auto => usize::from(has_tpose_frame(&bvh)),
+            TPose::Auto => leading_padding_frames(&bvh),
             TPose::Skip => 1,
             TPose::Keep => 0,
         };
@@ -408,6 +445,7 @@ fn main() -> Result<()> {
         let clip = RotationClip::from_bvh(&bvh, skip)
             .resample(1.0 / f64::from(FPS))
             .with_context(|| src_name.clone())?;
+        let names: Vec<String> = bvh.joints().iter().map(|j| j.name.clone()).collect();
         drop(bvh);
         let mut poses = rt.retarget_clip(&clip)?;
         let n = clip.n_frames();
@@ -416,7 +454,7 @@ fn main() -> Result<()> {
         let mut joints = st.joints().to_vec();
         let dz = fix_floor(&mut poses, &mut joints, rt.rest_foot_height());
         let description = index.get(&clip_id).cloned().unwrap_or_default();
-        let mut keywords = label_actions(&description);
+        let mut keywords = label_actions(&dataset::split_camel_case(&description));
         if keywords.is_empty() {
             if let Some(a) = args.default_action {
                 keywords = ActionLabels {
@@ -467,9 +505,19 @@ fn main() -> Result<()> {
             cross += (ours - (rt.bvh_point_dip(ci[joint::RIGHT_ANKLE], &bp) - bpel)).length();
         }
         let loco_only = keywords.locomotion && !keywords.sit && !keywords.lie;
-        if loco_only && n > 0 {
+        let uneven = description.to_ascii_lowercase().contains("uneven");
+        if loco_only && n > 0 && !uneven {
             let rest_foot = rt.rest_foot_height();
             loco_foot.extend(min_foot_heights(&joints).iter().map(|h| h - rest_foot));
+            let rest = &body.rest_joints;
+            for f in joints.chunks_exact(NUM_JOINTS) {
+                loco_ankle.push(
+                    f[joint::LEFT_ANKLE].z.min(f[joint::RIGHT_ANKLE].z) - rest[joint::LEFT_ANKLE].z,
+                );
+                loco_toe.push(
+                    f[joint::LEFT_FOOT].z.min(f[joint::RIGHT_FOOT].z) - rest[joint::LEFT_FOOT].z,
+                );
+            }
             lr_sources += 1;
             let ratio = same / cross.max(1e-9);
             if ratio > lr_worst.0 {
@@ -478,6 +526,10 @@ fn main() -> Result<()> {
         }
         let jumps = rotation_jumps(&poses);
         for (k, &v) in jumps.iter().enumerate() {
+            if v > 30f32.to_radians() {
+                *jump_joints.entry(JOINT_NAMES[k % NUM_JOINTS]).or_default() += 1;
+                *jump_clips.entry(clip_id.clone()).or_default() += 1;
+            }
             if v > jump_max.0 {
                 jump_max = (v, clip_id.clone(), k % NUM_JOINTS);
             }
@@ -506,16 +558,54 @@ fn main() -> Result<()> {
                 continue;
             };
             let wp = poses[s0 * POSE_DIM..(s0 + CLIP_LEN) * POSE_DIM].to_vec();
-            clips.push(wp.clone(), wj.to_vec(), rest_pelvis, a, subject, src_idx, s0, false, rt.rest_foot_height())?;
+            clips.push(
+                wp.clone(),
+                wj.to_vec(),
+                rest_pelvis,
+                a,
+                subject,
+                src_idx,
+                s0,
+                false,
+                rt.rest_foot_height(),
+            )?;
             kept += 1;
             if a == Action::Lie && get_up {
                 let (mut rp, mut rj) = (wp, wj.to_vec());
                 reverse_clip(&mut rp, &mut rj);
-                clips.push(rp, rj, rest_pelvis, a, subject, src_idx, s0, true, rt.rest_foot_height())?;
+                clips.push(
+                    rp,
+                    rj,
+                    rest_pelvis,
+                    a,
+                    subject,
+                    src_idx,
+                    s0,
+                    true,
+                    rt.rest_foot_height(),
+                )?;
             }
         }
+        // Source-side check: frame-to-frame turns of the BVH's own local rotations.
+        let mut src_jumps = 0usize;
+        for f in 1..n {
+            for k in 0..nj {
+                let (a, b) = (clip.rotations[(f - 1) * nj + k], clip.rotations[f * nj + k]);
+                if a.angle_between(b) > 30f32.to_radians() {
+                    src_jumps += 1;
+                    *bvh_jump_joints
+                        .entry(rt_joint_name(&src_name, k, &names))
+                        .or_default() += 1;
+                }
+            }
+        }
+        let mut mf: Vec<f32> = min_foot_heights(&joints)
+            .iter()
+            .map(|h| h - rt.rest_foot_height())
+            .collect();
+        let foot_med = quantile(&mut mf, 0.5);
         println!(
-            "{clip_id}: {n} frames at 40 fps, skip {skip}, leg ratio {:.3}, floor {:+.3} m, {} windows, {kept} kept, keywords {:?}",
+            "{clip_id}: {n} frames at 40 fps, skip {skip}, leg ratio {:.3}, floor {:+.3} m, foot median {foot_med:.3} m, BVH turns>30deg {src_jumps}, {} windows, {kept} kept, keywords {:?}",
             rt.leg_ratio(),
             dz,
             starts.len(),
@@ -528,7 +618,7 @@ fn main() -> Result<()> {
             description,
             keywords,
             frames40: n,
-            skipped_tpose: skip == 1,
+            skipped_frames: skip,
             leg_ratio: rt.leg_ratio(),
             floor_shift: dz,
             windows: starts.len(),
@@ -548,7 +638,12 @@ fn main() -> Result<()> {
         mirror_joints(&mut j);
         clips.poses.extend_from_slice(&p);
         clips.joints.extend_from_slice(&j);
-        for v in [&mut clips.action, &mut clips.subject, &mut clips.source, &mut clips.start] {
+        for v in [
+            &mut clips.action,
+            &mut clips.subject,
+            &mut clips.source,
+            &mut clips.start,
+        ] {
             v.push(v[c]);
         }
         clips.floor_z.push(clips.floor_z[c]);
@@ -562,7 +657,11 @@ fn main() -> Result<()> {
     for c in (0..n_orig).step_by(50.max(n_orig / 20).max(1)) {
         let m = n_orig + c;
         fk.forward(&clips.poses[m * per_p..(m + 1) * per_p], &mut st);
-        for (a, b) in st.joints().iter().zip(&clips.joints[m * per_j..(m + 1) * per_j]) {
+        for (a, b) in st
+            .joints()
+            .iter()
+            .zip(&clips.joints[m * per_j..(m + 1) * per_j])
+        {
             mirror_err = mirror_err.max((*a - *b).length());
         }
     }
@@ -602,15 +701,31 @@ fn main() -> Result<()> {
     let out = &args.out;
     fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let flat_j: Vec<f32> = clips.joints.iter().flat_map(|p| p.to_array()).collect();
-    write_f32(out, "poses.npy", &[n_clips, CLIP_LEN, POSE_DIM], &clips.poses)?;
-    write_f32(out, "joints.npy", &[n_clips, CLIP_LEN, NUM_JOINTS, 3], &flat_j)?;
+    write_f32(
+        out,
+        "poses.npy",
+        &[n_clips, CLIP_LEN, POSE_DIM],
+        &clips.poses,
+    )?;
+    write_f32(
+        out,
+        "joints.npy",
+        &[n_clips, CLIP_LEN, NUM_JOINTS, 3],
+        &flat_j,
+    )?;
     drop(flat_j);
     write_i32(out, "action.npy", &clips.action)?;
     write_i32(out, "subject.npy", &clips.subject)?;
     let split_u: Vec<u8> = split.iter().map(|&s| s as u8).collect();
     write_u8(out, "split.npy", "|i1", &[n_clips], &split_u)?;
     write_f32(out, "hint.npy", &[n_clips, CLIP_LEN, NUM_JOINTS, 3], &hint)?;
-    write_u8(out, "hint_mask.npy", "|u1", &[n_clips, CLIP_LEN, NUM_JOINTS], &hint_mask)?;
+    write_u8(
+        out,
+        "hint_mask.npy",
+        "|u1",
+        &[n_clips, CLIP_LEN, NUM_JOINTS],
+        &hint_mask,
+    )?;
     write_f32(out, "mean.npy", &[POSE_DIM], &mean)?;
     write_f32(out, "std.npy", &[POSE_DIM], &std)?;
     write_f32(out, "floor_z.npy", &[n_clips], &clips.floor_z)?;
@@ -632,13 +747,25 @@ fn main() -> Result<()> {
     };
     let orig = per_action(&|i| clips.mirrored[i] == 0 && clips.reversed[i] == 0);
     let rev = per_action(&|i| clips.mirrored[i] == 0 && clips.reversed[i] == 1);
-    let _ = writeln!(rep, "files {} (failed/skipped {}), frames at 40 fps {frames_total} ({:.1} min)", sources.len(), failures.len(), frames_total as f64 / 40.0 / 60.0);
-    let _ = writeln!(rep, "clips written {n_clips}: originals {n_orig} (loco/sit/lie {orig:?}, of which time-reversed {rev:?}), mirrored {}", n_clips - n_orig);
+    let _ = writeln!(
+        rep,
+        "files {} (failed/skipped {}), frames at 40 fps {frames_total} ({:.1} min)",
+        sources.len(),
+        failures.len(),
+        frames_total as f64 / 40.0 / 60.0
+    );
+    let _ = writeln!(
+        rep,
+        "clips written {n_clips}: originals {n_orig} (loco/sit/lie {orig:?}, of which time-reversed {rev:?}), mirrored {}",
+        n_clips - n_orig
+    );
     // Unique minutes per action: frames covered by kept (non-reversed, non-mirrored) windows.
     let mut covered: BTreeMap<(i32, i32), BTreeSet<i32>> = BTreeMap::new();
     for i in 0..n_orig {
         if clips.reversed[i] == 0 {
-            let e = covered.entry((clips.source[i], clips.action[i])).or_default();
+            let e = covered
+                .entry((clips.source[i], clips.action[i]))
+                .or_default();
             e.extend(clips.start[i]..clips.start[i] + CLIP_LEN as i32);
         }
     }
@@ -646,47 +773,116 @@ fn main() -> Result<()> {
     for ((_, a), fr) in &covered {
         minutes[*a as usize] += fr.len() as f64 / 40.0 / 60.0;
     }
-    let _ = writeln!(rep, "unique minutes covered per action (loco/sit/lie): {:.2} / {:.2} / {:.2}", minutes[0], minutes[1], minutes[2]);
+    let _ = writeln!(
+        rep,
+        "unique minutes covered per action (loco/sit/lie): {:.2} / {:.2} / {:.2}",
+        minutes[0], minutes[1], minutes[2]
+    );
     let mut split_counts = [[0usize; 3]; 3];
     for i in 0..n_clips {
         split_counts[split[i] as usize][clips.action[i] as usize] += 1;
     }
-    let _ = writeln!(rep, "clips per split (train/val/test) x action (loco/sit/lie): {split_counts:?}");
+    let _ = writeln!(
+        rep,
+        "clips per split (train/val/test) x action (loco/sit/lie): {split_counts:?}"
+    );
     let subj: BTreeSet<i32> = clips.subject.iter().copied().collect();
-    let _ = writeln!(rep, "subjects with clips: {subj:?}; test {:?}, val {:?}", args.test, args.val);
+    let _ = writeln!(
+        rep,
+        "subjects with clips: {subj:?}; test {:?}, val {:?}",
+        args.test, args.val
+    );
     let _ = writeln!(rep, "dropped windows: {dropped:?}");
-    let _ = writeln!(rep, "mirror check: max |FK(mirrored) - reflected joints| = {mirror_err:.2e} m");
-    let _ = writeln!(rep, "bone direction error (degrees, mean / max over all frames), per our joint's segment:");
+    let _ = writeln!(
+        rep,
+        "mirror check: max |FK(mirrored) - reflected joints| = {mirror_err:.2e} m"
+    );
+    let _ = writeln!(
+        rep,
+        "bone direction error (degrees, mean / max over all frames), per our joint's segment:"
+    );
     for j in 0..NUM_JOINTS {
         if bone_err[j].n > 0 {
-            let _ = writeln!(rep, "  {:15} {:.4} / {:.4}", JOINT_NAMES[j], bone_err[j].mean(), bone_err[j].max);
+            let _ = writeln!(
+                rep,
+                "  {:15} {:.4} / {:.4}",
+                JOINT_NAMES[j],
+                bone_err[j].mean(),
+                bone_err[j].max
+            );
         }
     }
-    let _ = writeln!(rep, "joint position vs leg-scaled BVH joint, pelvis-relative (m, mean / max):");
+    let _ = writeln!(
+        rep,
+        "joint position vs leg-scaled BVH joint, pelvis-relative (m, mean / max):"
+    );
     for j in 1..NUM_JOINTS {
-        let _ = writeln!(rep, "  {:15} {:.3} / {:.3}", JOINT_NAMES[j], pos_err[j].mean(), pos_err[j].max);
+        let _ = writeln!(
+            rep,
+            "  {:15} {:.3} / {:.3}",
+            JOINT_NAMES[j],
+            pos_err[j].mean(),
+            pos_err[j].max
+        );
     }
     let mut lf = loco_foot.clone();
     let qs: Vec<f32> = [0.05, 0.25, 0.5, 0.75, 0.9, 0.95, 0.99]
         .iter()
         .map(|&q| quantile(&mut lf, q))
         .collect();
-    let frac_5cm = loco_foot.iter().filter(|&&h| h < 0.05).count() as f64 / loco_foot.len().max(1) as f64;
-    let _ = writeln!(rep, "locomotion-only sources: per-frame lowest foot joint above its rest height (m), quantiles 5/25/50/75/90/95/99%: {qs:.3?}; frames within 5 cm: {:.1}% of {}", 100.0 * frac_5cm, loco_foot.len());
-    let _ = writeln!(rep, "left/right: worst ratio |our L ankle - BVH L foot| / |our L ankle - BVH R foot| over {lr_sources} locomotion sources: {:.3} ({})", lr_worst.0, lr_worst.1);
+    let frac_5cm =
+        loco_foot.iter().filter(|&&h| h < 0.05).count() as f64 / loco_foot.len().max(1) as f64;
+    let _ = writeln!(
+        rep,
+        "locomotion-only sources (flat ground: 'uneven terrain' excluded): per-frame lowest foot joint above its rest height (m), quantiles 5/25/50/75/90/95/99%: {qs:.3?}; frames within 5 cm: {:.1}% of {}",
+        100.0 * frac_5cm,
+        loco_foot.len()
+    );
+    for (name, v) in [("ankle", &mut loco_ankle), ("toe base", &mut loco_toe)] {
+        let q: Vec<f32> = [0.05, 0.5, 0.9].iter().map(|&q| quantile(v, q)).collect();
+        let _ = writeln!(
+            rep,
+            "  lowest {name} joint above its rest height, quantiles 5/50/90%: {q:.3?}"
+        );
+    }
+    let _ = writeln!(
+        rep,
+        "left/right: worst ratio |our L ankle - BVH L foot| / |our L ankle - BVH R foot| over {lr_sources} locomotion sources: {:.3} ({})",
+        lr_worst.0, lr_worst.1
+    );
     let mut ja = jumps_all.clone();
-    let _ = writeln!(rep, "frame-to-frame joint rotation at 40 fps (deg): median {:.2}, 99.9% {:.2}, max {:.1} ({} joint {}); pairs > 30 deg: {}",
-        quantile(&mut ja, 0.5), quantile(&mut ja, 0.999), jump_max.0.to_degrees(), jump_max.1, JOINT_NAMES[jump_max.2],
-        jumps_all.iter().filter(|&&d| d > 30.0).count());
+    let _ = writeln!(
+        rep,
+        "frame-to-frame joint rotation at 40 fps (deg): median {:.2}, 99.9% {:.2}, max {:.1} ({} joint {}); pairs > 30 deg: {}",
+        quantile(&mut ja, 0.5),
+        quantile(&mut ja, 0.999),
+        jump_max.0.to_degrees(),
+        jump_max.1,
+        JOINT_NAMES[jump_max.2],
+        jumps_all.iter().filter(|&&d| d > 30.0).count()
+    );
+    let _ = writeln!(rep, "  pairs > 30 deg per joint: {jump_joints:?}");
+    let _ = writeln!(rep, "  pairs > 30 deg per clip: {jump_clips:?}");
+    let _ = writeln!(
+        rep,
+        "  the BVH's own local rotations, pairs > 30 deg per BVH joint: {bvh_jump_joints:?}"
+    );
     let mut contact_by = [Vec::new(), Vec::new(), Vec::new()];
     for i in 0..n_orig {
         contact_by[clips.action[i] as usize].push(clips.contact[i]);
     }
-    let _ = writeln!(rep, "DIMOS contact score per clip, mean per action (loco/sit/lie): {:.3} / {:.3} / {:.3}",
+    let _ = writeln!(
+        rep,
+        "DIMOS contact score per clip, mean per action (loco/sit/lie): {:.3} / {:.3} / {:.3}",
         contact_by[0].iter().sum::<f32>() / contact_by[0].len().max(1) as f32,
         contact_by[1].iter().sum::<f32>() / contact_by[1].len().max(1) as f32,
-        contact_by[2].iter().sum::<f32>() / contact_by[2].len().max(1) as f32);
-    let _ = writeln!(rep, "time: retarget + windows {t_retarget:.1} s, total {:.1} s", t0.elapsed().as_secs_f64());
+        contact_by[2].iter().sum::<f32>() / contact_by[2].len().max(1) as f32
+    );
+    let _ = writeln!(
+        rep,
+        "time: retarget + windows {t_retarget:.1} s, total {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
     print!("{rep}");
     for f in &failures {
         println!("failed: {f}");
@@ -702,21 +898,64 @@ fn main() -> Result<()> {
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
         .unwrap_or_else(|| "unknown".into());
     let mut m = String::new();
-    let _ = writeln!(m, "{{\n  \"format\": \"dip-dataset 1\",\n  \"commit\": {},\n  \"seed\": {},\n  \"fps\": {FPS},\n  \"clip_frames\": {CLIP_LEN},\n  \"stride\": {},", json_str(&commit), args.seed, args.stride);
-    let _ = writeln!(m, "  \"count\": {n_clips},\n  \"originals\": {n_orig},\n  \"actions\": [\"loco\", \"sit\", \"lie\"],\n  \"splits\": [\"train\", \"val\", \"test\"],");
-    let _ = writeln!(m, "  \"test_subjects\": {:?},\n  \"val_subjects\": {:?},", args.test, args.val);
+    let _ = writeln!(
+        m,
+        "{{\n  \"format\": \"dip-dataset 1\",\n  \"commit\": {},\n  \"seed\": {},\n  \"fps\": {FPS},\n  \"clip_frames\": {CLIP_LEN},\n  \"stride\": {},",
+        json_str(&commit),
+        args.seed,
+        args.stride
+    );
+    let _ = writeln!(
+        m,
+        "  \"count\": {n_clips},\n  \"originals\": {n_orig},\n  \"actions\": [\"loco\", \"sit\", \"lie\"],\n  \"splits\": [\"train\", \"val\", \"test\"],"
+    );
+    let _ = writeln!(
+        m,
+        "  \"test_subjects\": {:?},\n  \"val_subjects\": {:?},",
+        args.test, args.val
+    );
     let _ = writeln!(m, "  \"clips_per_split_action\": {split_counts:?},");
-    let _ = writeln!(m, "  \"hints\": {{\"min_frames\": {}, \"max_frames\": {}, \"joints_per_frame\": 1, \"rng\": \"splitmix64(seed ^ clip * 0x9E3779B97F4A7C15)\"}},", hint_rule.min_frames, hint_rule.max_frames);
-    let _ = writeln!(m, "  \"std_floor\": 0.001,\n  \"canonical\": \"RigidZ of each clip's first frame (pelvis at origin, facing +y); floor_z.npy holds the floor height in that frame\",");
-    let _ = writeln!(m, "  \"files\": {{\"poses\": [\"<f4\", \"N,160,69\"], \"joints\": [\"<f4\", \"N,160,22,3\"], \"action\": [\"<i4\", \"N\"], \"subject\": [\"<i4\", \"N\"], \"split\": [\"|i1\", \"N\"], \"hint\": [\"<f4\", \"N,160,22,3\"], \"hint_mask\": [\"|u1\", \"N,160,22\"], \"mean\": [\"<f4\", \"69\"], \"std\": [\"<f4\", \"69\"], \"floor_z\": [\"<f4\", \"N\"], \"mirrored\": [\"|u1\", \"N\"], \"reversed\": [\"|u1\", \"N\"], \"source\": [\"<i4\", \"N\"], \"start\": [\"<i4\", \"N\"]}},");
+    let _ = writeln!(
+        m,
+        "  \"hints\": {{\"min_frames\": {}, \"max_frames\": {}, \"joints_per_frame\": 1, \"rng\": \"splitmix64(seed ^ clip * 0x9E3779B97F4A7C15)\"}},",
+        hint_rule.min_frames, hint_rule.max_frames
+    );
+    let _ = writeln!(
+        m,
+        "  \"std_floor\": 0.001,\n  \"canonical\": \"RigidZ of each clip's first frame (pelvis at origin, facing +y); floor_z.npy holds the floor height in that frame\","
+    );
+    let _ = writeln!(
+        m,
+        "  \"files\": {{\"poses\": [\"<f4\", \"N,160,69\"], \"joints\": [\"<f4\", \"N,160,22,3\"], \"action\": [\"<i4\", \"N\"], \"subject\": [\"<i4\", \"N\"], \"split\": [\"|i1\", \"N\"], \"hint\": [\"<f4\", \"N,160,22,3\"], \"hint_mask\": [\"|u1\", \"N,160,22\"], \"mean\": [\"<f4\", \"69\"], \"std\": [\"<f4\", \"69\"], \"floor_z\": [\"<f4\", \"N\"], \"mirrored\": [\"|u1\", \"N\"], \"reversed\": [\"|u1\", \"N\"], \"source\": [\"<i4\", \"N\"], \"start\": [\"<i4\", \"N\"]}},"
+    );
     let _ = writeln!(m, "  \"sources\": [");
     for (i, s) in sources.iter().enumerate() {
-        let _ = writeln!(m, "    {{\"path\": {}, \"clip\": {}, \"subject\": {}, \"description\": {}, \"keywords\": {}, \"frames_40fps\": {}, \"skipped_tpose\": {}, \"leg_ratio\": {:.4}, \"floor_shift_m\": {:.4}, \"windows\": {}, \"kept\": {}}}{}",
-            json_str(&s.path), json_str(&s.clip), s.subject, json_str(&s.description),
-            json_str(&format!("{:?}", s.keywords.to_vec())), s.frames40, s.skipped_tpose, s.leg_ratio, s.floor_shift, s.windows, s.kept,
-            if i + 1 < sources.len() { "," } else { "" });
+        let _ = writeln!(
+            m,
+            "    {{\"path\": {}, \"clip\": {}, \"subject\": {}, \"description\": {}, \"keywords\": {}, \"frames_40fps\": {}, \"skipped_leading_frames\": {}, \"leg_ratio\": {:.4}, \"floor_shift_m\": {:.4}, \"windows\": {}, \"kept\": {}}}{}",
+            json_str(&s.path),
+            json_str(&s.clip),
+            s.subject,
+            json_str(&s.description),
+            json_str(&format!("{:?}", s.keywords.to_vec())),
+            s.frames40,
+            s.skipped_frames,
+            s.leg_ratio,
+            s.floor_shift,
+            s.windows,
+            s.kept,
+            if i + 1 < sources.len() { "," } else { "" }
+        );
     }
-    let _ = writeln!(m, "  ],\n  \"failures\": [{}]\n}}", failures.iter().map(|f| json_str(f)).collect::<Vec<_>>().join(", "));
+    let _ = writeln!(
+        m,
+        "  ],\n  \"failures\": [{}]\n}}",
+        failures
+            .iter()
+            .map(|f| json_str(f))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     fs::write(out.join("meta.json"), m).context("writing meta.json")?;
 
     // Plots.
@@ -733,22 +972,72 @@ fn main() -> Result<()> {
                 })
                 .collect()
         };
-        plot::bar_chart("MINUTES PER ACTION (UNIQUE, BEFORE MIRRORING)", "MIN", &["LOCO", "SIT", "LIE"],
-            &[Series { label: "MIN".into(), values: minutes.to_vec() }])
-            .save_png(&pd.join("minutes_per_action.png"))?;
-        plot::bar_chart("CLIPS PER SPLIT (MIRRORED INCLUDED)", "CLIPS", &["TRAIN", "VAL", "TEST"],
-            &(0..3).map(|a| Series { label: ACTIONS[a].to_uppercase(), values: (0..3).map(|s| split_counts[s][a] as f64).collect() }).collect::<Vec<_>>())
-            .save_png(&pd.join("clips_per_split.png"))?;
-        plot::histogram("PELVIS HEIGHT PER FRAME", "PELVIS HEIGHT (M)", &by_action(&clips.pelvis_h, CLIP_LEN), 40, 0.0, 1.2)
-            .save_png(&pd.join("pelvis_height.png"))?;
-        plot::histogram("PELVIS HORIZONTAL SPEED PER FRAME", "SPEED (M/S)", &by_action(&clips.speed, CLIP_LEN), 40, 0.0, 3.0)
-            .save_png(&pd.join("pelvis_speed.png"))?;
-        plot::histogram("DIMOS FOOT CONTACT SCORE PER CLIP", "CONTACT SCORE", &by_action(&clips.contact, 1), 20, 0.0, 1.0)
-            .save_png(&pd.join("foot_contact.png"))?;
-        plot::histogram("LOWEST FOOT JOINT ABOVE REST HEIGHT, LOCOMOTION SOURCES", "HEIGHT (M)",
-            &[Series { label: "LOCO".into(), values: loco_foot.iter().map(|&x| f64::from(x)).collect() }], 40, 0.0, 0.4)
-            .save_png(&pd.join("foot_height_loco.png"))?;
+        plot::bar_chart(
+            "MINUTES PER ACTION (UNIQUE, BEFORE MIRRORING)",
+            "MIN",
+            &["LOCO", "SIT", "LIE"],
+            &[Series {
+                label: "MIN".into(),
+                values: minutes.to_vec(),
+            }],
+        )
+        .save_png(&pd.join("minutes_per_action.png"))?;
+        plot::bar_chart(
+            "CLIPS PER SPLIT (MIRRORED INCLUDED)",
+            "CLIPS",
+            &["TRAIN", "VAL", "TEST"],
+            &(0..3)
+                .map(|a| Series {
+                    label: ACTIONS[a].to_uppercase(),
+                    values: (0..3).map(|s| split_counts[s][a] as f64).collect(),
+                })
+                .collect::<Vec<_>>(),
+        )
+        .save_png(&pd.join("clips_per_split.png"))?;
+        plot::histogram(
+            "PELVIS HEIGHT PER FRAME",
+            "PELVIS HEIGHT (M)",
+            &by_action(&clips.pelvis_h, CLIP_LEN),
+            40,
+            0.0,
+            1.2,
+        )
+        .save_png(&pd.join("pelvis_height.png"))?;
+        plot::histogram(
+            "PELVIS HORIZONTAL SPEED PER FRAME",
+            "SPEED (M/S)",
+            &by_action(&clips.speed, CLIP_LEN),
+            40,
+            0.0,
+            3.0,
+        )
+        .save_png(&pd.join("pelvis_speed.png"))?;
+        plot::histogram(
+            "DIMOS FOOT CONTACT SCORE PER CLIP",
+            "CONTACT SCORE",
+            &by_action(&clips.contact, 1),
+            20,
+            0.0,
+            1.0,
+        )
+        .save_png(&pd.join("foot_contact.png"))?;
+        plot::histogram(
+            "LOWEST FOOT JOINT ABOVE REST HEIGHT, LOCOMOTION SOURCES",
+            "HEIGHT (M)",
+            &[Series {
+                label: "LOCO".into(),
+                values: loco_foot.iter().map(|&x| f64::from(x)).collect(),
+            }],
+            40,
+            0.0,
+            0.4,
+        )
+        .save_png(&pd.join("foot_height_loco.png"))?;
     }
-    println!("wrote {} ({n_clips} clips) in {:.1} s", out.display(), t0.elapsed().as_secs_f64());
+    println!(
+        "wrote {} ({n_clips} clips) in {:.1} s",
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
     Ok(())
 }
