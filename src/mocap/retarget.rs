@@ -799,6 +799,29 @@ mod tests {
         );
     }
 
+    #[test]
+    fn retargeted_knees_bend_about_the_lateral_axis() {
+        // The twist references matter for the local rotations (not for bone directions): a
+        // wrong twist would show as knees bending about a tilted axis.
+        let Some((_, _, poses, _)) = walk() else {
+            return;
+        };
+        let (mut along, mut n) = (0.0f32, 0);
+        for f in poses.chunks_exact(POSE_DIM) {
+            for k in [joint::LEFT_KNEE, joint::RIGHT_KNEE] {
+                let a = pose::joint_aa(f, k);
+                if a.length() > 20f32.to_radians() {
+                    along += a.normalize().x.abs();
+                    n += 1;
+                }
+            }
+        }
+        assert!(n > 50, "a walk bends its knees ({n} frames)");
+        let mean = along / n as f32;
+        println!("knee rotation axis: mean abs x {mean} over {n} bent frames");
+        assert!(mean > 0.9, "mean |x| of the knee rotation axis {mean}");
+    }
+
     /// (median, 90th percentile) of the per-frame lowest foot height above its rest height.
     fn rest_foot_height_quantiles(joints: &[Vec3], rest: f32) -> (f32, f32) {
         let mut h: Vec<f32> = min_foot_heights(joints).iter().map(|z| z - rest).collect();
