@@ -496,6 +496,150 @@ pub fn i32_le_bytes(v: &[i32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// CRC-32 (IEEE, as in zip and PNG) of `data`, continuing from `crc` (start with 0).
+pub fn crc32(crc: u32, data: &[u8]) -> u32 {
+    static TABLE: std::sync::OnceLock<[u32; 256]> = std::sync::OnceLock::new();
+    let t = TABLE.get_or_init(|| {
+        core::array::from_fn(|i| {
+            let mut c = i as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+            c
+        })
+    });
+    let mut c = !crc;
+    for &b in data {
+        c = t[((c ^ u32::from(b)) & 0xFF) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
+/// Writes a NumPy `.npz` (a zip archive of `.npy` members, stored uncompressed, as
+/// `np.savez` does) to any writer, one member at a time. Members and the archive must stay
+/// below 4 GiB (no zip64).
+#[derive(Debug)]
+pub struct NpzWriter<W: Write> {
+    w: W,
+    offset: u64,
+    central: Vec<u8>,
+    entries: u16,
+}
+
+/// Fixed DOS date of every member (1980-01-01), so output is reproducible.
+const DOS_DATE: u16 = (1 << 5) | 1;
+
+impl<W: Write> NpzWriter<W> {
+    /// A writer that starts the archive at the writer's current position.
+    pub fn new(w: W) -> Self {
+        NpzWriter {
+            w,
+            offset: 0,
+            central: Vec::new(),
+            entries: 0,
+        }
+    }
+
+    /// Adds the array `name` (stored as `name.npy`); `chunks` yields its little-endian data
+    /// and is called twice (once for the CRC, once to write).
+    ///
+    /// # Errors
+    /// I/O errors of the writer; `InvalidInput` when the member or archive passes 4 GiB.
+    pub fn add<'a, I>(
+        &mut self,
+        name: &str,
+        descr: &str,
+        shape: &[usize],
+        chunks: impl Fn() -> I,
+    ) -> io::Result<()>
+    where
+        I: Iterator<Item = std::borrow::Cow<'a, [u8]>>,
+    {
+        let header = npy_header(descr, shape);
+        let mut crc = crc32(0, &header);
+        let mut size = header.len() as u64;
+        for c in chunks() {
+            crc = crc32(crc, &c);
+            size += c.len() as u64;
+        }
+        let too_big = || {
+            io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "npz member or archive over 4 GiB",
+            )
+        };
+        let size32 = u32::try_from(size).map_err(|_| too_big())?;
+        let off32 = u32::try_from(self.offset).map_err(|_| too_big())?;
+        let fname = format!("{name}.npy");
+        let mut local = Vec::with_capacity(30 + fname.len());
+        local.extend_from_slice(&0x0403_4b50u32.to_le_bytes());
+        for v in [20u16, 0, 0, 0, DOS_DATE] {
+            local.extend_from_slice(&v.to_le_bytes());
+        }
+        for v in [crc, size32, size32] {
+            local.extend_from_slice(&v.to_le_bytes());
+        }
+        local.extend_from_slice(&(fname.len() as u16).to_le_bytes());
+        local.extend_from_slice(&0u16.to_le_bytes());
+        local.extend_from_slice(fname.as_bytes());
+        self.w.write_all(&local)?;
+        self.w.write_all(&header)?;
+        let mut written = header.len() as u64;
+        for c in chunks() {
+            self.w.write_all(&c)?;
+            written += c.len() as u64;
+        }
+        if written != size {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("npz member {name}: data changed between passes"),
+            ));
+        }
+        let cd = &mut self.central;
+        cd.extend_from_slice(&0x0201_4b50u32.to_le_bytes());
+        for v in [20u16, 20, 0, 0, 0, DOS_DATE] {
+            cd.extend_from_slice(&v.to_le_bytes());
+        }
+        for v in [crc, size32, size32] {
+            cd.extend_from_slice(&v.to_le_bytes());
+        }
+        for v in [fname.len() as u16, 0, 0, 0, 0] {
+            cd.extend_from_slice(&v.to_le_bytes());
+        }
+        cd.extend_from_slice(&0u32.to_le_bytes());
+        cd.extend_from_slice(&off32.to_le_bytes());
+        cd.extend_from_slice(fname.as_bytes());
+        self.offset += local.len() as u64 + size;
+        self.entries += 1;
+        Ok(())
+    }
+
+    /// Writes the central directory and returns the inner writer.
+    ///
+    /// # Errors
+    /// I/O errors; `InvalidInput` past 4 GiB.
+    pub fn finish(mut self) -> io::Result<W> {
+        let off32 = u32::try_from(self.offset)
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "npz archive over 4 GiB"))?;
+        self.w.write_all(&self.central)?;
+        let mut end = Vec::with_capacity(22);
+        end.extend_from_slice(&0x0605_4b50u32.to_le_bytes());
+        for v in [0u16, 0, self.entries, self.entries] {
+            end.extend_from_slice(&v.to_le_bytes());
+        }
+        end.extend_from_slice(&(self.central.len() as u32).to_le_bytes());
+        end.extend_from_slice(&off32.to_le_bytes());
+        end.extend_from_slice(&0u16.to_le_bytes());
+        self.w.write_all(&end)?;
+        self.w.flush()?;
+        Ok(self.w)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -639,6 +783,42 @@ mod tests {
         write_npy(&mut buf, "<f4", &[2], &f32_le_bytes(&[1.5, -2.0])).expect("writes");
         let (_, _, off) = parse_npy_header(&buf, "t.npy").expect("parses");
         assert_eq!(&buf[off..], &[0, 0, 0xc0, 0x3f, 0, 0, 0, 0xc0]);
+    }
+
+    #[test]
+    fn crc32_matches_the_standard_check_value() {
+        assert_eq!(crc32(0, b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(crc32(0, b"1234"), b"56789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn npz_members_are_stored_with_their_npy_header_and_listed_in_the_directory() {
+        use std::borrow::Cow;
+        let data = f32_le_bytes(&[1.0, 2.0, 3.0]);
+        let mut w = NpzWriter::new(Vec::new());
+        w.add("a", "<f4", &[3], || {
+            std::iter::once(Cow::Borrowed(&data[..]))
+        })
+        .expect("adds");
+        w.add("b", "|u1", &[2], || {
+            std::iter::once(Cow::Owned(vec![7u8, 9]))
+        })
+        .expect("adds");
+        let zip = w.finish().expect("finishes");
+        // End of central directory: 2 entries.
+        let end = &zip[zip.len() - 22..];
+        assert_eq!(&end[..4], &0x0605_4b50u32.to_le_bytes());
+        assert_eq!(u16::from_le_bytes([end[10], end[11]]), 2);
+        // First member: local header, name, then a parseable .npy with our data.
+        assert_eq!(&zip[..4], &0x0403_4b50u32.to_le_bytes());
+        let name_len = u16::from_le_bytes([zip[26], zip[27]]) as usize;
+        assert_eq!(&zip[30..30 + name_len], b"a.npy");
+        let member = &zip[30 + name_len..];
+        let (d, sh, off) = parse_npy_header(member, "a.npy").expect("npy header");
+        assert_eq!((d.as_str(), sh), ("<f4", vec![3]));
+        assert_eq!(&member[off..off + 12], &data[..]);
+        let crc = u32::from_le_bytes([zip[14], zip[15], zip[16], zip[17]]);
+        assert_eq!(crc, crc32(0, &member[..off + 12]));
     }
 
     #[test]

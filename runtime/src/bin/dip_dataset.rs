@@ -9,10 +9,11 @@
 //!
 //! See `docs/dataset.md` for the pipeline, the output format and the numbers.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::fs;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -22,8 +23,9 @@ use dip::body::fk::{FkState, ForwardKinematics};
 use dip::body::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS, joint};
 use dip::mocap::bvh::Bvh;
 use dip::mocap::dataset::{
-    self, CLIP_LEN, ContentRule, HintRule, SplitMix64, action_code, content_action, content_stats,
-    final_action, make_hints, mirror_joints, mirror_poses, pose_stats, reverse_clip, window_starts,
+    self, CLIP_LEN, ContentRule, HintRule, NpzWriter, SplitMix64, action_code, content_action,
+    content_stats, final_action, make_hints, mirror_joints, mirror_poses, pose_stats, reverse_clip,
+    window_starts,
 };
 use dip::mocap::index::{Action, ActionLabels, label_actions, read_cmu_index};
 use dip::mocap::resample::RotationClip;
@@ -200,7 +202,6 @@ struct Clips {
     subject: Vec<i32>,
     source: Vec<i32>,
     start: Vec<i32>,
-    floor_z: Vec<f32>,
     reversed: Vec<u8>,
     mirrored: Vec<u8>,
     /// World (pre-canonical) pelvis height and horizontal speed per frame, for the report.
@@ -237,10 +238,12 @@ impl Clips {
             self.speed.push((p - q).truncate().length() * FPS);
         }
         self.contact.push(contact_score(&joints, rest_foot));
-        let tf = RigidZ::from_joints(&joints[..NUM_JOINTS])?;
+        // Canonical frame of the first frame, translated in xy only (training/DATASET.md):
+        // the floor stays at z = 0.
+        let mut tf = RigidZ::from_joints(&joints[..NUM_JOINTS])?;
+        tf.t.z = 0.0;
         tf.apply_clip(&mut poses, rest_pelvis);
         tf.apply_vec3s(&mut joints);
-        self.floor_z.push(tf.apply_point(Vec3::ZERO).z);
         self.poses.extend_from_slice(&poses);
         self.joints.extend_from_slice(&joints);
         self.action.push(action_code(action));
@@ -328,41 +331,6 @@ fn json_str(s: &str) -> String {
     }
     o.push('"');
     o
-}
-
-fn write_array(
-    dir: &Path,
-    name: &str,
-    descr: &str,
-    shape: &[usize],
-    bytes_of: impl Fn(&mut dyn Write) -> std::io::Result<()>,
-) -> Result<()> {
-    let p = dir.join(name);
-    let f = fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?;
-    let mut w = BufWriter::with_capacity(1 << 20, f);
-    w.write_all(&dataset::npy_header(descr, shape))
-        .and_then(|_| bytes_of(&mut w))
-        .and_then(|_| w.flush())
-        .with_context(|| format!("writing {}", p.display()))
-}
-
-fn write_f32(dir: &Path, name: &str, shape: &[usize], v: &[f32]) -> Result<()> {
-    write_array(dir, name, "<f4", shape, |w| {
-        for c in v.chunks(1 << 16) {
-            w.write_all(&dataset::f32_le_bytes(c))?;
-        }
-        Ok(())
-    })
-}
-
-fn write_i32(dir: &Path, name: &str, v: &[i32]) -> Result<()> {
-    write_array(dir, name, "<i4", &[v.len()], |w| {
-        w.write_all(&dataset::i32_le_bytes(v))
-    })
-}
-
-fn write_u8(dir: &Path, name: &str, descr: &str, shape: &[usize], v: &[u8]) -> Result<()> {
-    write_array(dir, name, descr, shape, |w| w.write_all(v))
 }
 
 const ACTIONS: [&str; 3] = ["loco", "sit", "lie"];
@@ -646,7 +614,6 @@ fn main() -> Result<()> {
         ] {
             v.push(v[c]);
         }
-        clips.floor_z.push(clips.floor_z[c]);
         clips.reversed.push(clips.reversed[c]);
         clips.mirrored.push(1);
         clips.contact.push(clips.contact[c]);
@@ -695,44 +662,114 @@ fn main() -> Result<()> {
         })
         .collect();
     let keep: Vec<bool> = split.iter().map(|&s| s == 0).collect();
-    let (mean, std) = pose_stats(&clips.poses, &keep, 1e-3);
+    let (mean, std) = pose_stats(&clips.poses, &keep, 1e-2);
 
-    // Write.
+    // Write: one .npz in the training helper's format (training/DATASET.md), extras included.
     let out = &args.out;
     fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let npz_path = out.join("dataset.npz");
+    let f =
+        fs::File::create(&npz_path).with_context(|| format!("creating {}", npz_path.display()))?;
+    let mut z = NpzWriter::new(BufWriter::with_capacity(1 << 20, f));
+    let f32s = |v: &[f32]| -> Vec<Cow<'static, [u8]>> {
+        v.chunks(1 << 16)
+            .map(|c| Cow::Owned(dataset::f32_le_bytes(c)))
+            .collect()
+    };
+    let split_u: Vec<u8> = split.iter().map(|&s| s as u8).collect();
     let flat_j: Vec<f32> = clips.joints.iter().flat_map(|p| p.to_array()).collect();
-    write_f32(
-        out,
-        "poses.npy",
+    let wr = |z: &mut NpzWriter<_>,
+              name: &str,
+              descr: &str,
+              shape: &[usize],
+              chunks: Vec<Cow<'_, [u8]>>| {
+        z.add(name, descr, shape, || {
+            chunks.iter().map(|c| Cow::Borrowed(&c[..]))
+        })
+        .with_context(|| format!("writing {} member {name}", npz_path.display()))
+    };
+    wr(
+        &mut z,
+        "poses",
+        "<f4",
         &[n_clips, CLIP_LEN, POSE_DIM],
-        &clips.poses,
+        f32s(&clips.poses),
     )?;
-    write_f32(
-        out,
-        "joints.npy",
+    wr(
+        &mut z,
+        "joints",
+        "<f4",
         &[n_clips, CLIP_LEN, NUM_JOINTS, 3],
-        &flat_j,
+        f32s(&flat_j),
     )?;
     drop(flat_j);
-    write_i32(out, "action.npy", &clips.action)?;
-    write_i32(out, "subject.npy", &clips.subject)?;
-    let split_u: Vec<u8> = split.iter().map(|&s| s as u8).collect();
-    write_u8(out, "split.npy", "|i1", &[n_clips], &split_u)?;
-    write_f32(out, "hint.npy", &[n_clips, CLIP_LEN, NUM_JOINTS, 3], &hint)?;
-    write_u8(
-        out,
-        "hint_mask.npy",
+    wr(
+        &mut z,
+        "action",
+        "<i4",
+        &[n_clips],
+        vec![Cow::Owned(dataset::i32_le_bytes(&clips.action))],
+    )?;
+    wr(
+        &mut z,
+        "subject",
+        "<i4",
+        &[n_clips],
+        vec![Cow::Owned(dataset::i32_le_bytes(&clips.subject))],
+    )?;
+    wr(
+        &mut z,
+        "split",
+        "|i1",
+        &[n_clips],
+        vec![Cow::Borrowed(&split_u[..])],
+    )?;
+    wr(&mut z, "mean", "<f4", &[POSE_DIM], f32s(&mean))?;
+    wr(&mut z, "std", "<f4", &[POSE_DIM], f32s(&std))?;
+    wr(
+        &mut z,
+        "hint",
+        "<f4",
+        &[n_clips, CLIP_LEN, NUM_JOINTS, 3],
+        f32s(&hint),
+    )?;
+    wr(
+        &mut z,
+        "hint_mask",
         "|u1",
         &[n_clips, CLIP_LEN, NUM_JOINTS],
-        &hint_mask,
+        vec![Cow::Borrowed(&hint_mask[..])],
     )?;
-    write_f32(out, "mean.npy", &[POSE_DIM], &mean)?;
-    write_f32(out, "std.npy", &[POSE_DIM], &std)?;
-    write_f32(out, "floor_z.npy", &[n_clips], &clips.floor_z)?;
-    write_u8(out, "mirrored.npy", "|u1", &[n_clips], &clips.mirrored)?;
-    write_u8(out, "reversed.npy", "|u1", &[n_clips], &clips.reversed)?;
-    write_i32(out, "source.npy", &clips.source)?;
-    write_i32(out, "start.npy", &clips.start)?;
+    wr(
+        &mut z,
+        "mirrored",
+        "|u1",
+        &[n_clips],
+        vec![Cow::Borrowed(&clips.mirrored[..])],
+    )?;
+    wr(
+        &mut z,
+        "reversed",
+        "|u1",
+        &[n_clips],
+        vec![Cow::Borrowed(&clips.reversed[..])],
+    )?;
+    wr(
+        &mut z,
+        "source",
+        "<i4",
+        &[n_clips],
+        vec![Cow::Owned(dataset::i32_le_bytes(&clips.source))],
+    )?;
+    wr(
+        &mut z,
+        "start",
+        "<i4",
+        &[n_clips],
+        vec![Cow::Owned(dataset::i32_le_bytes(&clips.start))],
+    )?;
+    z.finish()
+        .with_context(|| format!("finishing {}", npz_path.display()))?;
 
     // Report numbers.
     let mut rep = String::new();
@@ -922,11 +959,11 @@ fn main() -> Result<()> {
     );
     let _ = writeln!(
         m,
-        "  \"std_floor\": 0.001,\n  \"canonical\": \"RigidZ of each clip's first frame (pelvis at origin, facing +y); floor_z.npy holds the floor height in that frame\","
+        "  \"std_floor\": 0.01,\n  \"canonical\": \"RigidZ of each clip's first frame, xy translation only: pelvis of frame 0 at x = y = 0, facing +y, floor at z = 0\","
     );
     let _ = writeln!(
         m,
-        "  \"files\": {{\"poses\": [\"<f4\", \"N,160,69\"], \"joints\": [\"<f4\", \"N,160,22,3\"], \"action\": [\"<i4\", \"N\"], \"subject\": [\"<i4\", \"N\"], \"split\": [\"|i1\", \"N\"], \"hint\": [\"<f4\", \"N,160,22,3\"], \"hint_mask\": [\"|u1\", \"N,160,22\"], \"mean\": [\"<f4\", \"69\"], \"std\": [\"<f4\", \"69\"], \"floor_z\": [\"<f4\", \"N\"], \"mirrored\": [\"|u1\", \"N\"], \"reversed\": [\"|u1\", \"N\"], \"source\": [\"<i4\", \"N\"], \"start\": [\"<i4\", \"N\"]}},"
+        "  \"file\": \"dataset.npz\",\n  \"arrays\": {{\"poses\": [\"<f4\", \"N,160,69\"], \"joints\": [\"<f4\", \"N,160,22,3\"], \"action\": [\"<i4\", \"N\"], \"subject\": [\"<i4\", \"N\"], \"split\": [\"|i1\", \"N\"], \"hint\": [\"<f4\", \"N,160,22,3\"], \"hint_mask\": [\"|u1\", \"N,160,22\"], \"mean\": [\"<f4\", \"69\"], \"std\": [\"<f4\", \"69\"], \"mirrored\": [\"|u1\", \"N\"], \"reversed\": [\"|u1\", \"N\"], \"source\": [\"<i4\", \"N\"], \"start\": [\"<i4\", \"N\"]}},"
     );
     let _ = writeln!(m, "  \"sources\": [");
     for (i, s) in sources.iter().enumerate() {
