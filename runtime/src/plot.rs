@@ -271,7 +271,7 @@ fn axes(
 }
 
 fn nice_max(m: f64) -> f64 {
-    if !(m > 0.0) || !m.is_finite() {
+    if !m.is_finite() || m <= 0.0 {
         return 1.0;
     }
     let p = 10f64.powf(m.log10().floor());

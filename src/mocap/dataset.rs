@@ -358,7 +358,7 @@ pub fn pose_stats(
         n == 0 || poses.len() % (n * POSE_DIM) == 0,
         "poses must be N x S x 69"
     );
-    let per = if n == 0 { 0 } else { poses.len() / n };
+    let per = poses.len().checked_div(n).unwrap_or(0);
     let mut sum = [0f64; POSE_DIM];
     let mut sq = [0f64; POSE_DIM];
     let mut count = 0f64;

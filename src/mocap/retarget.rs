@@ -412,7 +412,8 @@ impl Retargeter {
                 + (rest[joint::LEFT_ANKLE] - rest[joint::LEFT_KNEE]).length()
                 + (rest[joint::RIGHT_KNEE] - rest[joint::RIGHT_HIP]).length()
                 + (rest[joint::RIGHT_ANKLE] - rest[joint::RIGHT_KNEE]).length());
-        if !(bvh_leg > 1e-3) {
+        // Written to also reject NaN.
+        if bvh_leg.is_nan() || bvh_leg <= 1e-3 {
             return Err(RetargetError::Degenerate {
                 file: file.to_owned(),
                 joint: joint::LEFT_HIP,
