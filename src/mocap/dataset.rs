@@ -496,6 +496,31 @@ pub fn i32_le_bytes(v: &[i32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// Leading frames to skip: cgspeed files start with an added T-pose frame (and a few with
+/// all-zero frames after it) whose rotation values are all integers; a real captured frame
+/// never is. Returns the length of that leading run (0 if the whole file is such frames).
+pub fn leading_padding_frames(bvh: &super::bvh::Bvh) -> usize {
+    let rot_idx: Vec<usize> = bvh
+        .joints()
+        .iter()
+        .flat_map(|j| {
+            j.channels
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.is_rotation())
+                .map(move |(k, _)| j.first_channel + k)
+        })
+        .collect();
+    let int = |v: f32| (v - v.round()).abs() < 1e-6;
+    let run = (0..bvh.n_frames())
+        .take_while(|&f| {
+            bvh.frame(f)
+                .is_some_and(|fr| rot_idx.iter().all(|&i| fr.get(i).is_some_and(|&v| int(v))))
+        })
+        .count();
+    if run == bvh.n_frames() { 0 } else { run }
+}
+
 /// CRC-32 (IEEE, as in zip and PNG) of `data`, continuing from `crc` (start with 0).
 pub fn crc32(crc: u32, data: &[u8]) -> u32 {
     static TABLE: std::sync::OnceLock<[u32; 256]> = std::sync::OnceLock::new();
@@ -783,6 +808,33 @@ mod tests {
         write_npy(&mut buf, "<f4", &[2], &f32_le_bytes(&[1.5, -2.0])).expect("writes");
         let (_, _, off) = parse_npy_header(&buf, "t.npy").expect("parses");
         assert_eq!(&buf[off..], &[0, 0, 0xc0, 0x3f, 0, 0, 0, 0xc0]);
+    }
+
+    #[test]
+    fn leading_t_pose_and_zero_frames_are_found_on_real_files() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let Some(dir) = root
+            .ancestors()
+            .skip(1)
+            .map(|a| a.join("shared/data/mocap/cmu"))
+            .find(|p| p.is_dir())
+        else {
+            println!("note: shared/data/mocap/cmu not found; real-data test skipped");
+            return;
+        };
+        let n = |p: &str| {
+            let b = crate::mocap::bvh::Bvh::from_path(dir.join(p)).expect("parses");
+            leading_padding_frames(&b)
+        };
+        assert_eq!(n("bvh/02/02_01.bvh"), 1, "cgspeed T-pose frame");
+        assert_eq!(n("bvh/07/07_12.bvh"), 2, "T-pose then an all-zero frame");
+        assert_eq!(n("bvh/09/09_10.bvh"), 5, "T-pose then four all-zero frames");
+        assert_eq!(n("bvh_30fps/13_01.bvh"), 1);
+        assert_eq!(
+            n("bvh_from_amc/16/16_02.bvh"),
+            0,
+            "AMC conversions have none"
+        );
     }
 
     #[test]

@@ -831,6 +831,22 @@ mod tests {
     }
 
     #[test]
+    fn non_cmu_skeleton_is_rejected_naming_the_file_and_joint() {
+        let s = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT LeftUpLeg\n {\n  OFFSET 1 -1 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 -5 0\n  }\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.01\n0 0 0 0 0 0 0 0 0\n";
+        let bvh = Bvh::from_bytes(s.as_bytes()).expect("valid BVH");
+        let e = Retargeter::new(BodyModel::embedded(), bvh.joints(), "mine.bvh", 0.01)
+            .expect_err("not a CMU skeleton");
+        assert!(
+            matches!(&e, RetargetError::MissingJoint { name, .. } if name == "RightUpLeg"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("mine.bvh"));
+        let e = Retargeter::new(BodyModel::embedded(), bvh.joints(), "mine.bvh", f32::NAN)
+            .expect_err("bad scale");
+        assert!(matches!(e, RetargetError::BadScale(_)));
+    }
+
+    #[test]
     fn fix_floor_puts_the_lowest_foot_joint_at_rest_height() {
         let mut poses = vec![0.0f32; 2 * POSE_DIM];
         let mut joints = vec![Vec3::splat(1.0); 2 * NUM_JOINTS];

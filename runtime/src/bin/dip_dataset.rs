@@ -155,31 +155,6 @@ fn collect_bvh(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-/// Leading frames to skip: cgspeed files start with an added T-pose frame (and a few with
-/// all-zero frames after it) whose rotation values are all integers; a real captured frame
-/// never is. Returns the length of that leading run (0 if the whole file is such frames).
-fn leading_padding_frames(bvh: &Bvh) -> usize {
-    let rot_idx: Vec<usize> = bvh
-        .joints()
-        .iter()
-        .flat_map(|j| {
-            j.channels
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| c.is_rotation())
-                .map(move |(k, _)| j.first_channel + k)
-        })
-        .collect();
-    let int = |v: f32| (v - v.round()).abs() < 1e-6;
-    let run = (0..bvh.n_frames())
-        .take_while(|&f| {
-            bvh.frame(f)
-                .is_some_and(|fr| rot_idx.iter().all(|&i| fr.get(i).is_some_and(|&v| int(v))))
-        })
-        .count();
-    if run == bvh.n_frames() { 0 } else { run }
-}
-
 struct Source {
     path: String,
     clip: String,
@@ -398,7 +373,7 @@ fn main() -> Result<()> {
             }
         };
         let skip = match args.tpose {
-            TPose::Auto => leading_padding_frames(&bvh),
+            TPose::Auto => dataset::leading_padding_frames(&bvh),
             TPose::Skip => 1,
             TPose::Keep => 0,
         };
