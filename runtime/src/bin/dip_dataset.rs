@@ -1034,7 +1034,7 @@ fn main() -> Result<()> {
         )
         .save_png(&pd.join("foot_contact.png"))?;
         plot::histogram(
-            "LOWEST FOOT JOINT ABOVE REST HEIGHT, LOCOMOTION SOURCES",
+            "LOWEST FOOT JOINT ABOVE REST, FLAT WALKS",
             "HEIGHT (M)",
             &[Series {
                 label: "LOCO".into(),
