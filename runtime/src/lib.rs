@@ -6,6 +6,7 @@
 
 pub mod gltf;
 pub mod preview;
+pub mod plot;
 pub mod render;
 pub mod profile;
 pub mod stream;
