@@ -1,1 +1,4 @@
 //! Room scenes: mesh blocks, loaders, BVH, closest point, CPU SDF reference.
+
+pub mod closest;
+pub mod gpu_layout;
