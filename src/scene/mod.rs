@@ -1,6 +1,17 @@
 //! Room scenes: mesh blocks, loaders, BVH, closest point, CPU SDF reference.
+//!
+//! Data flow: a loader ([`room`], [`obj`], [`ply`], [`gltf`], or a headset) yields
+//! [`mesh::RawBlock`]s; [`mesh::Scene::apply`] validates each block, builds its triangle records
+//! ([`gpu_layout::TriangleRecord`], pseudo-normals from [`closest`]) and BVH ([`bvh`]); [`floor`]
+//! finds the floor; [`sdf`] bakes a truncated signed distance grid (fully or per changed
+//! block) and [`sample`] reads it trilinearly with its gradient.
 
 pub mod bvh;
 pub mod closest;
+pub mod gltf;
 pub mod gpu_layout;
+pub mod load;
 pub mod mesh;
+pub mod obj;
+pub mod ply;
+pub mod room;
