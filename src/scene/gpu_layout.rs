@@ -22,6 +22,9 @@
 //! vertex k to vertex (k+1) mod 3), 4 + k = vertex k. `n[feature]` is the angle-weighted
 //! pseudo-normal of that feature (Baerentzen & Aanaes 2005), so the sign of a point p with
 //! closest point q on this triangle is `sign(dot(p - q, n[feature]))` (0 counts as positive).
+//!
+//! Bake rule (`crate::scene::sdf`): node value = sign * min(d, tau) for the nearest triangle
+//! (first found on ties); a node with no triangle within tau holds exactly +tau.
 
 use bytemuck::{Pod, Zeroable};
 

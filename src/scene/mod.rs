@@ -8,6 +8,7 @@
 
 pub mod bvh;
 pub mod closest;
+pub mod floor;
 pub mod gltf;
 pub mod gpu_layout;
 pub mod load;
@@ -15,3 +16,5 @@ pub mod mesh;
 pub mod obj;
 pub mod ply;
 pub mod room;
+pub mod sample;
+pub mod sdf;
