@@ -18,3 +18,5 @@ pub mod ply;
 pub mod room;
 pub mod sample;
 pub mod sdf;
+#[cfg(test)]
+mod real_scan_tests;
