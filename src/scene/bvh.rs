@@ -208,33 +208,58 @@ impl ClosestHit {
 impl Scene {
     /// Exact closest surface point to `p` within `max_dist` (use `f32::INFINITY` for no limit).
     ///
-    /// Returns None when no triangle is within `max_dist` (or the scene is empty).
+    /// Returns None when no triangle is within `max_dist` (or the scene is empty). The answer
+    /// is the lexicographic minimum of (squared distance, [`TriangleId`]) over all triangles,
+    /// so it does not depend on the traversal order.
     pub fn closest_point(&self, p: Vec3, max_dist: f32) -> Option<ClosestHit> {
+        self.closest_point_hinted(p, max_dist, None)
+    }
+
+    /// [`Scene::closest_point`] seeded with a triangle likely to be close (e.g. the previous
+    /// grid node's answer): its exact distance bounds the search from the start. The result is
+    /// identical to the unhinted query (same tie rule); only the speed changes.
+    pub fn closest_point_hinted(
+        &self,
+        p: Vec3,
+        max_dist: f32,
+        hint: Option<TriangleId>,
+    ) -> Option<ClosestHit> {
         let mut best_d2 = if max_dist.is_finite() {
             max_dist * max_dist
         } else {
             f32::INFINITY
         };
         let mut best: Option<(TriangleId, Vec3, u32)> = None;
+        let mut consider = |tid: TriangleId, r: &TriangleRecord, bd2: &mut f32| {
+            let (q, f) = closest_point_on_triangle(p, r.vertex(0), r.vertex(1), r.vertex(2));
+            let d2 = (p - q).length_squared();
+            let better = match &best {
+                None => d2 <= *bd2,
+                Some((bt, _, _)) => d2 < *bd2 || (d2 == *bd2 && tid < *bt),
+            };
+            if better {
+                *bd2 = d2;
+                best = Some((tid, q, f));
+            }
+        };
+        if let Some(h) = hint {
+            if let Some(r) = self
+                .block(h.block)
+                .and_then(|b| b.records.get(h.index as usize))
+            {
+                consider(h, r, &mut best_d2);
+            }
+        }
         let top = &self.top;
         closest_in_bvh(&top.bvh, p, &mut best_d2, |bi, bd2| {
             let id = top.ids[bi as usize];
             let Some(block) = self.block(id) else { return };
             closest_in_bvh(&block.bvh.bvh, p, bd2, |ti, bd2| {
-                let r = &block.records[ti as usize];
-                let (q, f) = closest_point_on_triangle(p, r.vertex(0), r.vertex(1), r.vertex(2));
-                let d2 = (p - q).length_squared();
-                if d2 < *bd2 || (best.is_none() && d2 <= *bd2) {
-                    *bd2 = d2;
-                    best = Some((
-                        TriangleId {
-                            block: id,
-                            index: ti,
-                        },
-                        q,
-                        f,
-                    ));
-                }
+                let tid = TriangleId {
+                    block: id,
+                    index: ti,
+                };
+                consider(tid, &block.records[ti as usize], bd2);
             });
         });
         let (tid, q, f) = best?;
@@ -319,6 +344,30 @@ mod tests {
             let b = sc.closest_point_brute_force(p).expect("hit");
             assert_eq!(h.distance, b.distance, "p {p}");
             assert!(((p - h.point).length() - h.distance).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn hinted_query_gives_the_same_answer_as_unhinted() {
+        let sc = random_scene(8, 100, 4);
+        let mut s = 21u64;
+        let mut prev = None;
+        for _ in 0..300 {
+            let p = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 5.0;
+            let a = sc.closest_point(p, 0.4);
+            let b = sc.closest_point_hinted(p, 0.4, prev);
+            assert_eq!(a, b, "p {p}");
+            // A bad hint (far triangle) must not change the answer either.
+            let c = sc.closest_point_hinted(
+                p,
+                0.4,
+                Some(TriangleId {
+                    block: 7,
+                    index: 99,
+                }),
+            );
+            assert_eq!(a, c);
+            prev = a.map(|h| h.triangle);
         }
     }
 

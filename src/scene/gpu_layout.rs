@@ -24,7 +24,7 @@
 //! closest point q on this triangle is `sign(dot(p - q, n[feature]))` (0 counts as positive).
 //!
 //! Bake rule (`crate::scene::sdf`): node value = sign * min(d, tau) for the nearest triangle
-//! (first found on ties); a node with no triangle within tau holds exactly +tau.
+//! (ties: smallest block id, then triangle index); a node with no triangle within tau holds +tau.
 
 use bytemuck::{Pod, Zeroable};
 

@@ -15,8 +15,8 @@ pub mod load;
 pub mod mesh;
 pub mod obj;
 pub mod ply;
+#[cfg(test)]
+mod real_scan_tests;
 pub mod room;
 pub mod sample;
 pub mod sdf;
-#[cfg(test)]
-mod real_scan_tests;

@@ -11,8 +11,9 @@
 //! its closest feature (see [`crate::scene::closest`]): negative inside/behind surfaces. A
 //! voxel with no triangle within `tau` holds exactly `+tau` ("at least tau from any surface,
 //! treated as free space"): the sign is not computed beyond the band, so the interior of thick
-//! solids deeper than tau also reads `+tau`. Ties between equidistant triangles keep the first
-//! one the traversal reaches.
+//! solids deeper than tau also reads `+tau`. Ties between equidistant triangles keep the one
+//! with the smallest (block id, triangle index), so the value does not depend on the
+//! traversal order (the bake seeds each query with the previous node's triangle).
 //!
 //! # Incremental bake
 //! A block change can only alter voxels within `tau` of the old or new block geometry, so
@@ -137,11 +138,22 @@ impl SdfGrid {
     /// Recomputes nodes `[lo, hi)`; returns how many.
     pub fn bake_nodes(&mut self, scene: &Scene, lo: UVec3, hi: UVec3) -> usize {
         let s = self.spec;
+        let tau = self.tau;
         let mut n = 0;
+        // The previous node's triangle seeds each query (exact same answer, fewer visits).
+        let mut hint = None;
         for k in lo.z..hi.z {
             for j in lo.y..hi.y {
                 for i in lo.x..hi.x {
-                    self.values[s.index(i, j, k)] = sdf_value(scene, s.position(i, j, k), self.tau);
+                    let p = s.position(i, j, k);
+                    let h = scene.closest_point_hinted(p, tau, hint);
+                    self.values[s.index(i, j, k)] = match &h {
+                        Some(h) => h.sign(p) * h.distance.min(tau),
+                        None => tau,
+                    };
+                    if let Some(h) = h {
+                        hint = Some(h.triangle);
+                    }
                     n += 1;
                 }
             }
