@@ -20,3 +20,5 @@ mod real_scan_tests;
 pub mod room;
 pub mod sample;
 pub mod sdf;
+#[cfg(test)]
+mod oracle_tests;

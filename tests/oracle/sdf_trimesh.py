@@ -11,6 +11,7 @@ watertight mesh. Prints a summary line; exits 1 when the max abs difference exce
 or (signed) a sign disagrees where |d| > tol.
 """
 import argparse
+import io
 import sys
 
 import numpy as np
@@ -24,7 +25,17 @@ def main() -> int:
     ap.add_argument("--signed", action="store_true")
     ap.add_argument("--tol", type=float, default=1e-4)
     a = ap.parse_args()
-    mesh = trimesh.load(a.mesh, force="mesh", process=False)
+    # Keep geometry only (v lines, f lines reduced to vertex indices) so trimesh does not
+    # build texture visuals (that needs Pillow); trimesh's own OBJ parser reads the result.
+    lines = []
+    with open(a.mesh, encoding="utf-8", errors="replace") as f:
+        for l in f:
+            if l.startswith("v "):
+                lines.append(l)
+            elif l.startswith("f "):
+                lines.append("f " + " ".join(t.split("/")[0] for t in l.split()[1:]) + "\n")
+    text = "".join(lines)
+    mesh = trimesh.load(io.StringIO(text), file_type="obj", force="mesh", process=False)
     data = np.loadtxt(a.points, ndmin=2)
     p, ours = data[:, :3], data[:, 3]
     if a.signed:
