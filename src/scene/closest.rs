@@ -154,7 +154,7 @@ pub fn is_degenerate(a: Vec3, b: Vec3, c: Vec3) -> bool {
         return true;
     }
     let cr = ab.cross(c - a).length();
-    !(cr > 1e-6 * l2)
+    cr.is_nan() || cr <= 1e-6 * l2
 }
 
 fn v4(v: Vec3) -> [f32; 4] {

@@ -158,6 +158,19 @@ pub fn load_path(path: &Path, axes: Axes) -> Result<Vec<RawBlock>, LoadError> {
     }
 }
 
+/// Finds a file under the project's shared data folder (`../shared/data` beside the checkout,
+/// or `$DIP_SHARED_DATA`), for tests and benches; None when it is not there.
+pub fn shared_data_path(rel: &str) -> Option<PathBuf> {
+    let mut roots = Vec::new();
+    if let Some(d) = std::env::var_os("DIP_SHARED_DATA") {
+        roots.push(PathBuf::from(d));
+    }
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    roots.push(manifest.join("../shared/data"));
+    roots.push(manifest.join("../../shared/data"));
+    roots.into_iter().map(|r| r.join(rel)).find(|p| p.exists())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -197,17 +210,4 @@ mod tests {
             (v[ix[1] as usize] - v[ix[0] as usize]).cross(v[ix[2] as usize] - v[ix[0] as usize]);
         assert!(n.z > 0.0, "normal {n}");
     }
-}
-
-/// Finds a file under the project's shared data folder (`../shared/data` beside the checkout,
-/// or `$DIP_SHARED_DATA`), for tests and benches; None when it is not there.
-pub fn shared_data_path(rel: &str) -> Option<PathBuf> {
-    let mut roots = Vec::new();
-    if let Some(d) = std::env::var_os("DIP_SHARED_DATA") {
-        roots.push(PathBuf::from(d));
-    }
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
-    roots.push(manifest.join("../shared/data"));
-    roots.push(manifest.join("../../shared/data"));
-    roots.into_iter().map(|r| r.join(rel)).find(|p| p.exists())
 }

@@ -14,11 +14,11 @@ pub mod gpu_layout;
 pub mod load;
 pub mod mesh;
 pub mod obj;
+#[cfg(test)]
+mod oracle_tests;
 pub mod ply;
 #[cfg(test)]
 mod real_scan_tests;
 pub mod room;
 pub mod sample;
 pub mod sdf;
-#[cfg(test)]
-mod oracle_tests;

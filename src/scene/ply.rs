@@ -234,7 +234,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path, axes: Axes) -> Result<Vec<RawBlock>,
                                 binerr(off, format!("truncated in element {} row {row}", e.name))
                             })?;
                             let n = ct.read_le(b);
-                            if !(n >= 0.0) || n > 1e6 {
+                            if !(0.0..=1e6).contains(&n) {
                                 return Err(binerr(
                                     off,
                                     format!("bad list length {n} in element {} row {row}", e.name),
@@ -308,7 +308,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path, axes: Axes) -> Result<Vec<RawBlock>,
                         }
                         Prop::List(n, _, _) => {
                             let c = num(n)?;
-                            if !(c >= 0.0) || c.fract() != 0.0 || c > 1e6 {
+                            if c.is_nan() || c < 0.0 || c.fract() != 0.0 || c > 1e6 {
                                 return Err(syntax(ln, format!("bad list length {c}")));
                             }
                             poly.clear();
@@ -360,7 +360,7 @@ fn push_face(
     }
     if let Some(bad) = poly
         .iter()
-        .find(|&&i| !(i >= 0.0) || i.fract() != 0.0 || i > u32::MAX as f64)
+        .find(|&&i| i.is_nan() || i < 0.0 || i.fract() != 0.0 || i > u32::MAX as f64)
     {
         return Err(format!("face index {bad} is not a valid index"));
     }
