@@ -5,6 +5,8 @@
 //! - `block_update_rebake_5cm`: apply one block update (block 120 moved 1 cm up) and re-bake
 //!   only the nodes it can affect; the target for the faster path is <= 10 ms.
 //! - `block_bvh_and_records`: validating + building records/BVH for that block alone.
+//! - `scene_build_all_blocks`: validating + building all 247 blocks and the top level (what a
+//!   global rebuild per change would cost, against the per-block rebuild above).
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -22,6 +24,7 @@ fn bench(c: &mut Criterion) {
         return;
     };
     let raw = load_room(&path).expect("load");
+    let all = raw.clone();
     let block: RawBlock = raw[120].clone();
     let (mut scene, errs) = Scene::from_blocks(raw);
     assert!(errs.is_empty());
@@ -37,6 +40,7 @@ fn bench(c: &mut Criterion) {
     let mut grid = SdfGrid::bake(&scene, spec, tau);
     let mut up = 0.0f32;
     let mut nodes = 0;
+    let mut visited = 0;
     g.measurement_time(Duration::from_secs(5));
     g.bench_function("block_update_rebake_5cm", |b| {
         b.iter(|| {
@@ -47,15 +51,20 @@ fn bench(c: &mut Criterion) {
             }
             let ch = scene.apply(BlockUpdate::Update(moved)).expect("update");
             nodes = grid.rebake(&scene, &ch);
+            let (lo, hi) = grid.affected_range(&ch);
+            visited = ((hi - lo).x * (hi - lo).y * (hi - lo).z) as usize;
             black_box(nodes)
         })
     });
     eprintln!(
-        "block 120: {} triangles, rebake touched {nodes} nodes",
+        "block 120: {} triangles, rebake recomputed {nodes} of the {visited} nodes in its range",
         scene.block(120).map_or(0, |b| b.triangles.len())
     );
     g.bench_function("block_bvh_and_records", |b| {
         b.iter(|| black_box(Block::validate(block.clone()).expect("valid")))
+    });
+    g.bench_function("scene_build_all_blocks", |b| {
+        b.iter(|| black_box(Scene::from_blocks(all.clone()).0.triangle_count()))
     });
     g.finish();
 }

@@ -17,9 +17,10 @@
 //!
 //! # Incremental bake
 //! A block change can only alter voxels within `tau` of the old or new block geometry, so
-//! [`SdfGrid::rebake`] recomputes the voxels inside `(old box U new box)` grown by `tau`
-//! (the query itself only considers triangles within `tau` of each voxel, i.e. those of blocks
-//! whose box is within `tau` of that region). Voxels outside are untouched and still exact.
+//! [`SdfGrid::rebake`] visits the voxels inside `(old box U new box)` grown by `tau` (the
+//! query itself only considers triangles within `tau` of each voxel, i.e. those of blocks
+//! whose box is within `tau` of that region), and recomputes those whose current |value| does
+//! not rule the block out (see `rebake`). Voxels outside are untouched and still exact.
 
 use glam::{UVec3, Vec3};
 
@@ -39,7 +40,15 @@ pub struct GridSpec {
 
 impl GridSpec {
     /// A grid covering `aabb` grown by `margin` on every side, at spacing `voxel_size`.
+    ///
+    /// # Panics
+    /// When `voxel_size` is not a positive finite number or `aabb` is empty.
     pub fn around(aabb: Aabb3, voxel_size: f32, margin: f32) -> GridSpec {
+        assert!(
+            voxel_size > 0.0 && voxel_size.is_finite(),
+            "voxel size must be positive, got {voxel_size}"
+        );
+        assert!(!aabb.is_empty(), "grid around an empty box");
         let b = aabb.expanded(margin);
         let n = ((b.size() / voxel_size).ceil().as_uvec3() + UVec3::ONE).max(UVec3::splat(2));
         GridSpec {
@@ -168,12 +177,44 @@ impl SdfGrid {
 
     /// Re-bakes only the nodes `changed` can affect; `scene` must already hold the change.
     /// Returns the number of nodes recomputed.
+    ///
+    /// Within the affected range a node is skipped when both the block's old and new boxes are
+    /// farther from it than its current |value| (plus 1e-5 m of slack for rounding): then its
+    /// nearest triangle was not in the block before, and the block's new triangles are farther
+    /// than it now, so its value cannot change (the tie rule included).
     pub fn rebake(&mut self, scene: &Scene, changed: &Changed) -> usize {
         let (lo, hi) = self.affected_range(changed);
         if lo.cmpge(hi).any() {
             return 0;
         }
-        self.bake_nodes(scene, lo, hi)
+        let s = self.spec;
+        let tau = self.tau;
+        let (old, new) = (changed.old_aabb, changed.new_aabb);
+        let mut n = 0;
+        let mut hint = None;
+        for k in lo.z..hi.z {
+            for j in lo.y..hi.y {
+                for i in lo.x..hi.x {
+                    let p = s.position(i, j, k);
+                    let ix = s.index(i, j, k);
+                    let r = self.values[ix].abs() + 1e-5;
+                    let r2 = r * r;
+                    if old.distance_sq(p) > r2 && new.distance_sq(p) > r2 {
+                        continue;
+                    }
+                    let h = scene.closest_point_hinted(p, tau, hint);
+                    self.values[ix] = match &h {
+                        Some(h) => h.sign(p) * h.distance.min(tau),
+                        None => tau,
+                    };
+                    if let Some(h) = h {
+                        hint = Some(h.triangle);
+                    }
+                    n += 1;
+                }
+            }
+        }
+        n
     }
 
     /// Value at node (i, j, k).
@@ -267,15 +308,22 @@ mod tests {
             0.3,
         );
         let mut g = SdfGrid::bake(&sc, spec, tau);
-        let updates = [
+        let mut updates = vec![
             BlockUpdate::Update(cube_block(2, Vec3::new(1.0, 1.0, 1.0), 0.5)),
             BlockUpdate::Remove(4),
             BlockUpdate::Add(cube_block(9, Vec3::new(2.5, 0.2, 2.0), 0.7)),
         ];
+        // Small moves of overlapping blocks (near-ties between blocks, partial skips).
+        for id in [0u64, 1, 3, 9] {
+            let lo = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 0.15 + Vec3::splat(1.2);
+            updates.push(BlockUpdate::Update(cube_block(id, lo, 0.6)));
+        }
         for u in updates {
             let ch = sc.apply(u).expect("apply");
             let n = g.rebake(&sc, &ch);
-            assert!(n > 0 && n < spec.len());
+            let (lo, hi) = g.affected_range(&ch);
+            let visited = ((hi - lo).x * (hi - lo).y * (hi - lo).z) as usize;
+            assert!(n > 0 && n <= visited && visited < spec.len());
             let full = SdfGrid::bake(&sc, spec, tau);
             let diff = g
                 .values
