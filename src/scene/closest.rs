@@ -19,7 +19,11 @@
 //! faces that exist, i.e. the surface is treated as if it continued its local tangent plane
 //! across the hole. Far from holes this is the correct sign; near a hole, points "behind" the
 //! open rim may flip sign, and the flip region is confined to where the rim is the closest
-//! feature. Adjacency is computed per mesh block, welding vertices with bit-identical positions,
+//! feature. Example (tested): above an open-topped box, points whose nearest feature is the
+//! rim read inside (negative); a one-sided sheet (a desk top scanned from above) likewise
+//! makes the space under it read inside, within the band. On the HoloLens scan this leaves
+//! about 4-5% of probe points above/below the floor with the wrong sign (see
+//! `real_scan_tests`). Adjacency is computed per mesh block, welding vertices with bit-identical positions,
 //! so every block's records depend on that block alone (incremental bakes stay exact).
 //! Where neighbouring faces have opposite orientation and their normals cancel (sum shorter
 //! than 1e-6), the feature falls back to the face normal of the triangle itself.
@@ -351,6 +355,34 @@ mod tests {
                 assert_eq!(best.1 < 0.0, inside, "point {p} sd {}", best.1);
             }
         }
+    }
+
+    /// Documents the behaviour at holes: an open-topped box (top face removed).
+    #[test]
+    fn open_box_sign_follows_the_faces_around_the_hole() {
+        let (v, mut t) = cube();
+        t.drain(2..4); // drop the two z = 1 (top) triangles
+        let recs = build_records(&v, &t);
+        let sd = |p: Vec3| {
+            let mut best = (f32::INFINITY, 0.0f32);
+            for r in &recs {
+                let (d, _, _) = signed_distance_to_record(p, r);
+                if d.abs() < best.0 {
+                    best = (d.abs(), d);
+                }
+            }
+            best.1
+        };
+        // Inside, far from the hole: negative. Outside beside the walls: positive.
+        assert!(sd(Vec3::new(0.5, 0.5, 0.2)) < 0.0);
+        assert!(sd(Vec3::new(1.3, 0.5, 0.5)) > 0.0);
+        // Just inside the opening the nearest feature is still a wall face: negative.
+        assert!(sd(Vec3::new(0.5, 0.5, 0.95)) < 0.0);
+        // Above the opening the nearest feature is the open rim (a boundary edge whose
+        // pseudo-normal is its wall's outward normal): it reads inside, as documented.
+        assert!(sd(Vec3::new(0.45, 0.5, 1.2)) < 0.0);
+        // Above the rim but outside the walls' planes: positive.
+        assert!(sd(Vec3::new(-0.2, 0.5, 1.2)) > 0.0);
     }
 
     #[test]
