@@ -120,7 +120,7 @@ fn hololens_sign_above_and_below_the_floor() {
         "hololens sign over {n} walkable cells: 0.5 m above floor positive {fa:.4}, 5 cm below negative {fb:.4}"
     );
     assert!(n > 500);
-    // Measured 0.9587 / 0.9486: the misses are points under one-sided desk tops (above) and
+    // Measured 0.968 / 0.949: the misses are points under one-sided desk tops (above) and
     // patches of down-facing scan noise at floor level (below); see the report.
     assert!(fa > 0.94, "{fa}");
     assert!(fb > 0.93, "{fb}");
@@ -176,7 +176,7 @@ fn hololens_sign_flips_away_from_surfaces_are_rare() {
         neg as f64 / spec.len() as f64,
         in_band_flips as f64 / pairs as f64
     );
-    // Measured 0.0217 (see the report); most flips pair a -band node under a one-sided
+    // Measured 0.0216 (see the report); most flips pair a -band node under a one-sided
     // sheet (desk tops scanned from above only) with a +tau node beyond the band.
     assert!(frac < 0.03, "{frac}");
     assert!((in_band_flips as f64 / pairs as f64) < 0.01);
