@@ -1,1 +1,640 @@
 //! Rewards: the six DIP rewards with analytic gradients and the `SceneField` trait.
+//!
+//! Each reward is written as a loss `L >= 0` (lower is better; the reward is `-L`) over one
+//! clip of `S` frames of 69-D poses at [`FPS`] frames per second. [`Rewards::evaluate`] runs
+//! forward kinematics once, evaluates every term on the joints and skinned points, and, when
+//! asked, chains the analytic gradient of the weighted total back to the poses through the
+//! body VJP ([`FkGrad`] + [`ForwardKinematics::backprop`]). All buffers live in a caller-owned
+//! [`RewardScratch`]: nothing allocates once it has seen a clip of the same size.
+//!
+//! The terms (`x[f, i]`: point `i` of frame `f`; joints `J`; sums run over all frames unless
+//! said otherwise):
+//!
+//! | term | loss |
+//! |---|---|
+//! | history | `1/(H 22) sum_{f<H} sum_j |J[f,j] - J_hist[f,j]|^2`, the first `H` frames against the last `H` frames of the previous chunk |
+//! | smoothness | `sum_{f=1}^{S-2} sum_j ReLU(|a[f,j]| - eps_acc)`, `a[f] = (J[f+1] - 2 J[f] + J[f-1]) fps^2` |
+//! | goal (locomotion) | `|J_pelvis[g].xy - goal.xy|`, `g` from [`goal_frame`] |
+//! | goal (sit / lie) | mean over the last `k` frames of `|J_pelvis - goal|` (+ optional facing term) |
+//! | contact (locomotion) | `sum_f ReLU(min_{v in feet} |v.z - floor| - eps_cont)` |
+//! | contact (sit / lie) | `sum_{last k frames} ReLU(min_{v in seat set} |SDF(v)| - eps_cont)` |
+//! | penetration | `sum_{f,m} ReLU(-min(SDF(m), m.z - floor) - 0.03)` over the 67 markers |
+//! | skating | `sum_{f=0}^{S-2} ReLU(min_{v in feet} |v[f+1] - v[f]| fps - eps_vel)` |
+//!
+//! Choices, and why:
+//! - Acceleration is the central second difference times `fps^2`, so `eps_acc = 50` is in
+//!   m/s^2 at 40 fps (about 5 g: only jitter and pops are penalised, never walking, whose
+//!   joint accelerations stay well below 30 m/s^2). Velocities (skating) are forward
+//!   differences times `fps`, in m/s. Both are taken inside the clip only.
+//! - The minima (contact, skating) are plain minima over all vertices of the contact sets
+//!   (`left_heel`, `left_toe`, `right_heel`, `right_toe` for the feet; `gluteus` for sit,
+//!   `back` for lie) with the subgradient sent to the arg-min vertex only: this is what the
+//!   original's `min` under autograd does, and the hinge makes the loss flat near contact so
+//!   the kink at `|z - floor| = 0` is never differentiated.
+//! - Penetration treats the floor as an obstacle (`min(SDF, z - floor)`), so a body sunk into
+//!   the floor is penalised even when the field models only furniture.
+//! - Sit/lie contact and goal act on the last `k` frames of the clip (the frames where the body
+//!   should be seated or lying), not on the approach.
+//! - Every norm that is differentiated uses a zero direction at zero length ([`terms::NORM_EPS2`]).
+//!
+//! All positions (poses, history joints, goals, the scene) are in one frame, the room's.
+
+pub mod field;
+pub mod terms;
+
+#[cfg(test)]
+mod tests;
+
+use glam::{Vec2, Vec3};
+
+use crate::body::BodyModel;
+use crate::body::fk::{FkGrad, FkState, ForwardKinematics, POSE_DIM, PointSet};
+use crate::body::skeleton::{NUM_JOINTS, joint};
+pub use crate::motion::pose::FPS;
+use field::SceneField;
+use terms::FacingJoints;
+
+/// The action a clip performs (it selects reward weights, contact sets and goal form).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Action {
+    /// Walking on the floor.
+    Locomotion,
+    /// Sitting down on an object.
+    Sit,
+    /// Lying down on an object.
+    Lie,
+}
+
+impl Action {
+    /// All actions, in index order.
+    pub const ALL: [Action; 3] = [Action::Locomotion, Action::Sit, Action::Lie];
+
+    /// Index of the action (0 locomotion, 1 sit, 2 lie), as the prior's condition uses it.
+    pub fn index(self) -> usize {
+        match self {
+            Action::Locomotion => 0,
+            Action::Sit => 1,
+            Action::Lie => 2,
+        }
+    }
+}
+
+/// Errors building the rewards.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RewardError {
+    /// The body model lacks a vertex set the rewards need.
+    #[error("body model has no vertex set named `{0}` (needed by the contact rewards)")]
+    MissingVertexSet(String),
+}
+
+/// Weights of the six terms in the total loss (the paper's lambdas).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardWeights {
+    /// History consistency.
+    pub history: f32,
+    /// Smoothness (acceleration hinge).
+    pub smoothness: f32,
+    /// Goal reaching.
+    pub goal: f32,
+    /// Contact.
+    pub contact: f32,
+    /// Non-penetration.
+    pub penetration: f32,
+    /// Non-skating.
+    pub skating: f32,
+}
+
+impl RewardWeights {
+    /// All weights zero.
+    pub const ZERO: RewardWeights = RewardWeights {
+        history: 0.0,
+        smoothness: 0.0,
+        goal: 0.0,
+        contact: 0.0,
+        penetration: 0.0,
+        skating: 0.0,
+    };
+
+    /// The paper's weights for an action: `lambda_his = lambda_goal = 1`, `lambda_cont = 0.1`
+    /// for all; locomotion `lambda_skt = 1e-3`; sit `lambda_skt = 3e-4`, `lambda_pene = 0.1`,
+    /// `lambda_acc = 1e-3`; lie `lambda_pene = 3e-2`, `lambda_acc = 1e-3`; every other 0.
+    pub fn for_action(action: Action) -> Self {
+        let base = RewardWeights {
+            history: 1.0,
+            goal: 1.0,
+            contact: 0.1,
+            ..Self::ZERO
+        };
+        match action {
+            Action::Locomotion => RewardWeights {
+                skating: 1e-3,
+                ..base
+            },
+            Action::Sit => RewardWeights {
+                skating: 3e-4,
+                penetration: 0.1,
+                smoothness: 1e-3,
+                ..base
+            },
+            Action::Lie => RewardWeights {
+                penetration: 3e-2,
+                smoothness: 1e-3,
+                ..base
+            },
+        }
+    }
+}
+
+/// Thresholds and constants of the terms.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardParams {
+    /// Frame rate of the clip (frames per second).
+    pub fps: f32,
+    /// Acceleration hinge `eps_acc` (m/s^2).
+    pub eps_acc: f32,
+    /// Contact hinge `eps_cont` (m).
+    pub eps_cont: f32,
+    /// Skating hinge `eps_vel` (m/s).
+    pub eps_vel: f32,
+    /// Penetration margin: markers deeper than this inside an object are penalised (m).
+    pub pene_margin: f32,
+    /// Weight of the facing term inside the sit/lie goal (per unit of `1 - cos`).
+    pub facing_weight: f32,
+}
+
+impl Default for RewardParams {
+    fn default() -> Self {
+        Self {
+            fps: FPS,
+            eps_acc: 50.0,
+            eps_cont: 0.01,
+            eps_vel: 0.5,
+            pene_margin: 0.03,
+            facing_weight: 1.0,
+        }
+    }
+}
+
+/// The goal of a clip.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Goal {
+    /// No goal (the goal term is zero).
+    None,
+    /// Bring the pelvis (xy) to `target` at the frame [`goal_frame`] picks for `speed` (m/s).
+    Reach {
+        /// Target pelvis position on the floor plane (m).
+        target: Vec2,
+        /// Action speed used to pick the goal frame (m/s, e.g. 1.0 for walking).
+        speed: f32,
+    },
+    /// Hold the pelvis at `pelvis` (3D) over the last `frames` frames, optionally facing
+    /// `facing` (the body's forward direction; +z for lying on the back).
+    Interact {
+        /// Target pelvis position (m).
+        pelvis: Vec3,
+        /// Desired forward direction of the body (any length; zero or `None`: no facing term).
+        facing: Option<Vec3>,
+        /// Number of final frames the goal (and the sit/lie contact) act on (clamped to the clip).
+        frames: usize,
+    },
+}
+
+/// What one clip should do.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardTask<'a> {
+    /// The action.
+    pub action: Action,
+    /// Joints of the last `H` frames of the previous chunk (`H * 22`, frame-major); empty for
+    /// none. They are compared with the first `H` frames of the clip.
+    pub history: &'a [Vec3],
+    /// The goal.
+    pub goal: Goal,
+}
+
+/// Per-term losses of one clip (unweighted) and the weighted total.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RewardBreakdown {
+    /// History consistency loss (m^2).
+    pub history: f32,
+    /// Smoothness loss.
+    pub smoothness: f32,
+    /// Goal loss (m, plus the facing term).
+    pub goal: f32,
+    /// Contact loss.
+    pub contact: f32,
+    /// Penetration loss.
+    pub penetration: f32,
+    /// Skating loss.
+    pub skating: f32,
+    /// Weighted total `sum lambda_k L_k` (the guidance minimises it).
+    pub total: f32,
+    /// The goal frame used (locomotion), or the first goal frame (sit/lie); 0 without a goal.
+    pub goal_frame: usize,
+}
+
+impl RewardBreakdown {
+    /// The reward, `-total`.
+    pub fn reward(&self) -> f32 {
+        -self.total
+    }
+}
+
+/// The frame at which a locomotion goal should be reached.
+///
+/// `g = first + round(dist / speed * fps)` clamped to `[first, frames - 1]`, where `dist` is
+/// the horizontal distance from `start` (the pelvis at the last history frame, or at frame 0
+/// without history) to `target`, and `first` is the first frame after the history
+/// (`history_frames`, or `frames - 1` if the history covers the clip). A goal further than the
+/// clip can walk is asked for at the last frame; a non-finite distance or a speed that is not
+/// a positive finite number also gives the last frame. Returns 0 for an empty clip.
+pub fn goal_frame(
+    start: Vec2,
+    target: Vec2,
+    speed: f32,
+    fps: f32,
+    frames: usize,
+    history_frames: usize,
+) -> usize {
+    if frames == 0 {
+        return 0;
+    }
+    let last = frames - 1;
+    let first = history_frames.min(last);
+    let dist = (target - start).length();
+    if !(speed.is_finite() && speed > 0.0 && dist.is_finite() && fps.is_finite() && fps > 0.0) {
+        return last;
+    }
+    let steps = (dist / speed * fps).round();
+    if steps >= (last - first) as f32 {
+        last
+    } else {
+        first + steps as usize
+    }
+}
+
+/// The six rewards for one body: its FK, contact vertex sets, weights and thresholds.
+#[derive(Clone, Debug)]
+pub struct Rewards {
+    fk: ForwardKinematics,
+    feet: PointSet,
+    feet_idx: Vec<u32>,
+    gluteus: PointSet,
+    back: PointSet,
+    /// Term weights (the evaluation uses these; change them freely).
+    pub weights: RewardWeights,
+    /// Thresholds and constants.
+    pub params: RewardParams,
+}
+
+/// Caller-owned buffers for [`Rewards::evaluate`] (reuse one per thread).
+#[derive(Clone, Debug, Default)]
+pub struct RewardScratch {
+    state: FkState,
+    grad: FkGrad,
+    d_joints: Vec<Vec3>,
+    markers: Vec<Vec3>,
+    d_markers: Vec<Vec3>,
+    feet: Vec<Vec3>,
+    d_feet: Vec<Vec3>,
+    seat: Vec<Vec3>,
+    d_seat: Vec<Vec3>,
+    sdf_d: Vec<f32>,
+    sdf_g: Vec<Vec3>,
+    seat_sdf_d: Vec<f32>,
+    seat_sdf_g: Vec<Vec3>,
+}
+
+impl RewardScratch {
+    /// Scratch sized for clips of up to `frames` frames (no allocation for those).
+    pub fn new(rewards: &Rewards, frames: usize) -> Self {
+        let nm = frames * rewards.fk.markers.len();
+        let nf = frames * rewards.feet.len();
+        let ns = frames * rewards.gluteus.len().max(rewards.back.len());
+        Self {
+            state: FkState::with_capacity(frames),
+            grad: FkGrad::with_capacity(frames),
+            d_joints: Vec::with_capacity(frames * NUM_JOINTS),
+            markers: Vec::with_capacity(nm),
+            d_markers: Vec::with_capacity(nm),
+            feet: Vec::with_capacity(nf),
+            d_feet: Vec::with_capacity(nf),
+            seat: Vec::with_capacity(ns),
+            d_seat: Vec::with_capacity(ns),
+            sdf_d: Vec::with_capacity(nm),
+            sdf_g: Vec::with_capacity(nm),
+            seat_sdf_d: Vec::with_capacity(ns),
+            seat_sdf_g: Vec::with_capacity(ns),
+        }
+    }
+
+    /// Joint positions of the last evaluated clip (`frames * 22`).
+    pub fn joints(&self) -> &[Vec3] {
+        self.state.joints()
+    }
+
+    /// Marker positions of the last evaluated clip (`frames * 67`).
+    pub fn markers(&self) -> &[Vec3] {
+        &self.markers
+    }
+}
+
+/// Clears `v` and fills it with `n` copies of `x` (no allocation within capacity).
+#[inline]
+fn refill<T: Copy>(v: &mut Vec<T>, n: usize, x: T) {
+    v.clear();
+    v.resize(n, x);
+}
+
+impl Rewards {
+    /// Rewards for `body` with the given weights and default thresholds.
+    ///
+    /// # Errors
+    /// [`RewardError::MissingVertexSet`] if the body lacks a foot, `gluteus` or `back` set.
+    pub fn new(body: &BodyModel, weights: RewardWeights) -> Result<Self, RewardError> {
+        let set = |name: &str| {
+            body.vertex_set(name)
+                .map(|s| s.vertices.clone())
+                .ok_or_else(|| RewardError::MissingVertexSet(name.to_string()))
+        };
+        let mut feet = Vec::new();
+        for name in ["left_heel", "left_toe", "right_heel", "right_toe"] {
+            feet.extend(set(name)?);
+        }
+        feet.sort_unstable();
+        feet.dedup();
+        Ok(Self {
+            fk: ForwardKinematics::new(body),
+            feet: PointSet::from_vertices(body, feet.iter().copied()),
+            feet_idx: feet,
+            gluteus: PointSet::from_vertices(body, set("gluteus")?),
+            back: PointSet::from_vertices(body, set("back")?),
+            weights,
+            params: RewardParams::default(),
+        })
+    }
+
+    /// Rewards with the paper's weights for `action`.
+    ///
+    /// # Errors
+    /// As [`Rewards::new`].
+    pub fn for_action(body: &BodyModel, action: Action) -> Result<Self, RewardError> {
+        Self::new(body, RewardWeights::for_action(action))
+    }
+
+    /// The forward kinematics the rewards use.
+    pub fn fk(&self) -> &ForwardKinematics {
+        &self.fk
+    }
+
+    /// The foot contact points (union of the heel and toe sets).
+    pub fn feet(&self) -> &PointSet {
+        &self.feet
+    }
+
+    /// Body vertex indices of the foot contact points, in [`Rewards::feet`] order.
+    pub fn feet_vertices(&self) -> impl Iterator<Item = u32> + '_ {
+        self.feet_idx.iter().copied()
+    }
+
+    /// The contact set of an action for the scene contact (`None` for locomotion).
+    fn seat_set(&self, action: Action) -> Option<&PointSet> {
+        match action {
+            Action::Locomotion => None,
+            Action::Sit => Some(&self.gluteus),
+            Action::Lie => Some(&self.back),
+        }
+    }
+
+    /// Evaluates all six terms on one clip (`poses.len() = S * 69`, `S >= 1`) and, with
+    /// `grad_out` (`S * 69`, overwritten), the gradient of the weighted total loss with
+    /// respect to the poses.
+    ///
+    /// # Panics
+    /// If `poses.len()` is not a positive multiple of 69, `grad_out` has another length, or
+    /// `task.history` is not a whole number of 22-joint frames.
+    pub fn evaluate<F: SceneField + ?Sized>(
+        &self,
+        poses: &[f32],
+        task: &RewardTask<'_>,
+        scene: &F,
+        scratch: &mut RewardScratch,
+        mut grad_out: Option<&mut [f32]>,
+    ) -> RewardBreakdown {
+        assert!(
+            !poses.is_empty() && poses.len() % POSE_DIM == 0,
+            "poses must be S x 69 with S >= 1"
+        );
+        assert_eq!(
+            task.history.len() % NUM_JOINTS,
+            0,
+            "history must be H x 22 joints"
+        );
+        let frames = poses.len() / POSE_DIM;
+        if let Some(g) = grad_out.as_deref() {
+            assert_eq!(g.len(), poses.len(), "gradient length");
+        }
+        let want_grad = grad_out.is_some();
+        let w = if want_grad {
+            self.weights
+        } else {
+            RewardWeights::ZERO
+        };
+        let p = &self.params;
+        let floor = scene.floor_height();
+        let s = scratch;
+
+        self.fk.forward(poses, &mut s.state);
+        let nm = self.fk.markers.len();
+        let nf = self.feet.len();
+        refill(&mut s.markers, frames * nm, Vec3::ZERO);
+        self.fk
+            .skin_points(&s.state, &self.fk.markers, &mut s.markers);
+        refill(&mut s.feet, frames * nf, Vec3::ZERO);
+        self.fk.skin_points(&s.state, &self.feet, &mut s.feet);
+        refill(&mut s.d_joints, frames * NUM_JOINTS, Vec3::ZERO);
+        refill(&mut s.d_markers, frames * nm, Vec3::ZERO);
+        refill(&mut s.d_feet, frames * nf, Vec3::ZERO);
+        refill(&mut s.sdf_d, frames * nm, 0.0);
+        refill(&mut s.sdf_g, frames * nm, Vec3::ZERO);
+        scene.sdf_batch(&s.markers, &mut s.sdf_d, &mut s.sdf_g);
+        let joints = s.state.joints();
+        let hist_frames = (task.history.len() / NUM_JOINTS).min(frames);
+
+        let history =
+            terms::history_mse(joints, task.history, NUM_JOINTS, w.history, &mut s.d_joints);
+        let smoothness = terms::accel_hinge(
+            joints,
+            NUM_JOINTS,
+            p.fps,
+            p.eps_acc,
+            w.smoothness,
+            &mut s.d_joints,
+        );
+        let penetration = terms::penetration(
+            &s.markers,
+            &s.sdf_d,
+            &s.sdf_g,
+            floor,
+            p.pene_margin,
+            w.penetration,
+            &mut s.d_markers,
+        );
+        let skating = terms::skating(&s.feet, nf, p.fps, p.eps_vel, w.skating, &mut s.d_feet);
+
+        // The final frames a sit/lie goal and contact act on.
+        let tail = match task.goal {
+            Goal::Interact { frames: k, .. } => frames - k.clamp(1, frames)..frames,
+            _ => frames - 1..frames,
+        };
+        let (goal, goal_frame) = match task.goal {
+            Goal::None => (0.0, 0),
+            Goal::Reach { target, speed } => {
+                let start = if hist_frames > 0 {
+                    task.history[(hist_frames - 1) * NUM_JOINTS + joint::PELVIS]
+                } else {
+                    joints[joint::PELVIS]
+                };
+                let g = goal_frame(start.truncate(), target, speed, p.fps, frames, hist_frames);
+                let v = terms::goal_xy(
+                    joints,
+                    g * NUM_JOINTS + joint::PELVIS,
+                    target,
+                    w.goal,
+                    &mut s.d_joints,
+                );
+                (v, g)
+            }
+            Goal::Interact { pelvis, facing, .. } => {
+                let v = terms::goal_interaction(
+                    joints,
+                    NUM_JOINTS,
+                    tail.clone(),
+                    FacingJoints {
+                        pelvis: joint::PELVIS,
+                        left_hip: joint::LEFT_HIP,
+                        right_hip: joint::RIGHT_HIP,
+                        spine: joint::SPINE3,
+                    },
+                    pelvis,
+                    facing,
+                    p.facing_weight,
+                    w.goal,
+                    &mut s.d_joints,
+                );
+                (v, tail.start)
+            }
+        };
+
+        let seat = self.seat_set(task.action);
+        let contact = match seat {
+            None => terms::floor_contact(
+                &s.feet,
+                nf,
+                0..frames,
+                floor,
+                p.eps_cont,
+                w.contact,
+                &mut s.d_feet,
+            ),
+            Some(set) => {
+                let ns = set.len();
+                refill(&mut s.seat, frames * ns, Vec3::ZERO);
+                refill(&mut s.d_seat, frames * ns, Vec3::ZERO);
+                refill(&mut s.seat_sdf_d, frames * ns, 0.0);
+                refill(&mut s.seat_sdf_g, frames * ns, Vec3::ZERO);
+                let r = tail.start * ns..tail.end * ns;
+                for f in tail.clone() {
+                    let out = &mut s.seat[f * ns..(f + 1) * ns];
+                    self.fk.skin_frame(&s.state, f, set, out);
+                }
+                scene.sdf_batch(
+                    &s.seat[r.clone()],
+                    &mut s.seat_sdf_d[r.clone()],
+                    &mut s.seat_sdf_g[r],
+                );
+                terms::sdf_contact(
+                    &s.seat_sdf_d,
+                    &s.seat_sdf_g,
+                    ns,
+                    tail.clone(),
+                    p.eps_cont,
+                    w.contact,
+                    &mut s.d_seat,
+                )
+            }
+        };
+
+        let ws = self.weights;
+        let total = ws.history as f64 * history
+            + ws.smoothness as f64 * smoothness
+            + ws.goal as f64 * goal
+            + ws.contact as f64 * contact
+            + ws.penetration as f64 * penetration
+            + ws.skating as f64 * skating;
+
+        if let Some(out) = grad_out.as_deref_mut() {
+            s.grad.reset(frames);
+            s.grad.add_joint_grads(&s.d_joints);
+            self.fk
+                .accumulate_points(&s.state, &self.fk.markers, &s.d_markers, &mut s.grad);
+            self.fk
+                .accumulate_points(&s.state, &self.feet, &s.d_feet, &mut s.grad);
+            if let Some(set) = seat {
+                self.fk
+                    .accumulate_points(&s.state, set, &s.d_seat, &mut s.grad);
+            }
+            self.fk.backprop(&s.state, &mut s.grad, out);
+        }
+
+        let c = |v: f64| v.min(f32::MAX as f64) as f32;
+        RewardBreakdown {
+            history: c(history),
+            smoothness: c(smoothness),
+            goal: c(goal),
+            contact: c(contact),
+            penetration: c(penetration),
+            skating: c(skating),
+            total: c(total),
+            goal_frame,
+        }
+    }
+
+    /// Evaluates `N` candidate clips of `frames` frames each (`poses.len() = N * frames * 69`)
+    /// into `out` (`N` entries) and, with `grads` (`N * frames * 69`), their gradients.
+    /// Returns the index of the best candidate (lowest total loss; the first on ties, NaN
+    /// totals never win), or `None` if `N = 0` (or every total is NaN).
+    ///
+    /// # Panics
+    /// If the lengths do not match, or as [`Rewards::evaluate`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn evaluate_batch<F: SceneField + ?Sized>(
+        &self,
+        poses: &[f32],
+        frames: usize,
+        task: &RewardTask<'_>,
+        scene: &F,
+        scratch: &mut RewardScratch,
+        mut grads: Option<&mut [f32]>,
+        out: &mut [RewardBreakdown],
+    ) -> Option<usize> {
+        let clip = frames * POSE_DIM;
+        assert!(clip > 0, "frames must be >= 1");
+        assert_eq!(poses.len() % clip, 0, "poses must be N x frames x 69");
+        let n = poses.len() / clip;
+        assert_eq!(out.len(), n, "one breakdown per candidate");
+        if let Some(g) = grads.as_deref() {
+            assert_eq!(g.len(), poses.len(), "gradient length");
+        }
+        let mut best: Option<(usize, f32)> = None;
+        for (i, o) in out.iter_mut().enumerate() {
+            let g = grads
+                .as_deref_mut()
+                .map(|g| &mut g[i * clip..(i + 1) * clip]);
+            *o = self.evaluate(&poses[i * clip..(i + 1) * clip], task, scene, scratch, g);
+            if !o.total.is_nan() && best.is_none_or(|(_, b)| o.total < b) {
+                best = Some((i, o.total));
+            }
+        }
+        best.map(|(i, _)| i)
+    }
+}
