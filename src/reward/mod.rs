@@ -23,9 +23,10 @@
 //!
 //! Choices, and why:
 //! - Acceleration is the central second difference times `fps^2`, so `eps_acc = 50` is in
-//!   m/s^2 at 40 fps (about 5 g: only jitter and pops are penalised, never walking, whose
-//!   joint accelerations stay well below 30 m/s^2). Velocities (skating) are forward
-//!   differences times `fps`, in m/s. Both are taken inside the clip only.
+//!   m/s^2 at 40 fps (about 5 g): a physical threshold that penalises frame-to-frame jitter
+//!   and pops, not ordinary motion. PROBES.md does not record the original's scaling; this
+//!   unit choice keeps the threshold meaningful whatever the frame rate. Velocities
+//!   (skating) are forward differences times `fps`, in m/s. Both are taken inside the clip.
 //! - The minima (contact, skating) are plain minima over all vertices of the contact sets
 //!   (`left_heel`, `left_toe`, `right_heel`, `right_toe` for the feet; `gluteus` for sit,
 //!   `back` for lie) with the subgradient sent to the arg-min vertex only: this is what the

@@ -719,6 +719,10 @@ fn batch_picks_the_lowest_total_and_matches_single_evaluation() {
         assert_eq!(b, *o);
         assert_eq!(g, grads[i * clip_len..(i + 1) * clip_len]);
     }
+    // A trait object works as the scene too.
+    let dyn_floor: &dyn SceneField = &Floor(0.0);
+    let b = r.evaluate(&poses[..clip_len], &task, dyn_floor, &mut s, None);
+    assert_eq!(b, out[0]);
     let empty = r.evaluate_batch(&[], frames, &task, &Floor(0.0), &mut s, None, &mut []);
     assert_eq!(empty, None);
 }
