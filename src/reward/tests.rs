@@ -804,3 +804,34 @@ fn paper_weights_per_action() {
         (0.1, 0.0, 3e-2, 1e-3)
     );
 }
+
+#[test]
+fn penetration_through_the_scene_box_room_wall_matches_finite_differences_and_descends() {
+    use super::field::BoxRoomField;
+    // The room's +y wall at y = 0: the chest and toes (y > 0.03 in the rest pose) are in it.
+    let room = BoxRoomField {
+        min: Vec3::new(-2.0, -2.0, 0.0),
+        max: Vec3::new(2.0, 0.0, 2.6),
+    };
+    let mut rng = Rng(17);
+    let poses = clip(&mut rng, S, 0.1, true, |f| {
+        Vec3::new(0.0, 0.005 * f as f32, 0.0)
+    });
+    let r = rewards(only(|w| w.penetration = 1.0));
+    let task = RewardTask {
+        action: Action::Sit,
+        history: &[],
+        goal: Goal::None,
+    };
+    let b = check_gradient(&r, &poses, &task, &room, "box room wall");
+    assert!(b.penetration > 0.1, "{b:?}");
+    let (a, b) = descend(&r, &poses, &task, &room, 8);
+    assert!(b < 0.9 * a, "wall {a} -> {b}");
+    // Standing in the middle of the room: nothing penetrates.
+    let mid = rest_clip(3, |_| Vec3::new(0.0, -1.0, 0.0));
+    let mut s = RewardScratch::new(&r, 3);
+    assert_eq!(
+        r.evaluate(&mid, &task, &room, &mut s, None).penetration,
+        0.0
+    );
+}
