@@ -419,7 +419,7 @@ impl Rewards {
         task: &RewardTask<'_>,
         scene: &F,
         scratch: &mut RewardScratch,
-        mut grad_out: Option<&mut [f32]>,
+        grad_out: Option<&mut [f32]>,
     ) -> RewardBreakdown {
         assert!(
             !poses.is_empty() && poses.len() % POSE_DIM == 0,
@@ -573,7 +573,7 @@ impl Rewards {
             + ws.penetration as f64 * penetration
             + ws.skating as f64 * skating;
 
-        if let Some(out) = grad_out.as_deref_mut() {
+        if let Some(out) = grad_out {
             s.grad.reset(frames);
             s.grad.add_joint_grads(&s.d_joints);
             self.fk

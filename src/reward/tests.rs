@@ -517,15 +517,16 @@ fn all_terms_together_match_finite_differences_with_paper_weights() {
 #[test]
 fn rest_pose_on_the_floor_has_no_penetration_contact_or_skating_loss() {
     let r = rewards(RewardWeights::for_action(Action::Locomotion));
-    let poses = rest_clip(20, |_| Vec3::ZERO);
     let task = RewardTask {
         action: Action::Locomotion,
         history: &[],
         goal: Goal::None,
     };
     let mut s = RewardScratch::new(&r, 20);
-    let mut g = vec![0.0f32; poses.len()];
-    for floor in [0.0f32] {
+    let mut g = vec![0.0f32; 20 * POSE_DIM];
+    // On the floor z = 0, and on a raised floor with the body lifted by as much.
+    for floor in [0.0f32, 0.5] {
+        let poses = rest_clip(20, |_| Vec3::new(0.0, 0.0, floor));
         let b = r.evaluate(&poses, &task, &Floor(floor), &mut s, Some(&mut g));
         assert_eq!(b.penetration, 0.0, "{b:?}");
         assert!(b.contact < 1e-6, "{b:?}");
@@ -534,8 +535,12 @@ fn rest_pose_on_the_floor_has_no_penetration_contact_or_skating_loss() {
         assert!(b.total < 1e-6);
         assert!(g.iter().all(|v| v.abs() < 1e-4));
     }
-    // The lowest foot vertex is within eps_cont of the floor in the rest pose.
-    let lowest = s.feet.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);
+    // The lowest foot vertex is within eps_cont of the (raised) floor.
+    let lowest = s
+        .feet
+        .iter()
+        .map(|p| p.z - 0.5)
+        .fold(f32::INFINITY, f32::min);
     assert!(lowest.abs() <= 0.01, "lowest foot vertex at {lowest}");
 }
 
