@@ -1,0 +1,101 @@
+// Shared header of every kernel in shaders/ (appended to each by runtime/build.rs).
+// Buffer layouts here are mirrored by #[repr(C)] Pod structs with static size asserts:
+// TriangleRecord and GridParams by src/scene/gpu_layout.rs, the rest by
+// runtime/src/gpu/layout.rs. Every struct is made of 16-byte vec4 fields only, so its WGSL
+// storage / push-constant layout equals its Rust layout (no implicit padding).
+// Only declarations and pure functions live here: no bindings, no entry points.
+
+// One triangle with the pseudo-normals of its 7 features (160 bytes).
+// n[0] = face, n[1 + k] = edge k (vertex k -> k+1 mod 3), n[4 + k] = vertex k.
+struct TriangleRecord {
+    v: array<vec4<f32>, 3>,
+    n: array<vec4<f32>, 7>,
+}
+
+// Parameters of one SDF bake dispatch (80 bytes).
+struct GridParams {
+    origin_h: vec4<f32>,   // xyz = world position of grid node (0,0,0), w = voxel size h
+    dims_count: vec4<u32>, // xyz = node counts, w = number of triangle records
+    band: vec4<f32>,       // x = truncation band tau (metres)
+    region_min: vec4<u32>, // xyz = first node of the region to bake
+    region_max: vec4<u32>, // xyz = one past the last node of the region
+}
+
+// Push constants of sdf_sample (32 bytes).
+struct SampleParams {
+    origin_h: vec4<f32>,   // as GridParams
+    dims_count: vec4<u32>, // xyz = node counts, w = number of points
+}
+
+// Push constants of rewards (64 bytes).
+struct RewardParams {
+    origin_h: vec4<f32>,   // as GridParams
+    dims: vec4<u32>,       // xyz = node counts, w = markers per frame M
+    shape: vec4<u32>,      // x = frames per candidate S, y = candidates N, zw = 0
+    consts: vec4<f32>,     // x = penetration margin (0.03 m), y = contact epsilon (0.01 m)
+}
+
+// Per-frame reduction of the rewards kernel (32 bytes).
+struct FrameReward {
+    sums: vec4<f32>,       // x = sum_m ReLU(-sdf - margin), y = min |sdf| over contact markers
+                           // (+inf when none), z = sdf at that marker, w = 0
+    arg: vec4<u32>,        // x = contact marker index of the min (0xffffffff when none)
+}
+
+// Per-candidate reduction (16 bytes): x = sum over frames of the penetration sums,
+// y = sum over frames of max(contact_min - eps, 0), z = max over frames of the penetration
+// sum, w = number of frames with a contact marker.
+struct CandidateReward {
+    v: vec4<f32>,
+}
+
+// Grid nodes are stored x fastest: index = x + nx * (y + ny * z).
+fn grid_index(i: vec3<u32>, dims: vec3<u32>) -> u32 {
+    return i.x + dims.x * (i.y + dims.y * i.z);
+}
+
+// The cell of a trilinear lookup: base node, fractional position and, per axis, 1 where the
+// point lies inside the grid's extent on that axis (0 where it was clamped).
+struct Cell {
+    base: vec3<u32>,
+    t: vec3<f32>,
+    inside: vec3<f32>,
+}
+
+fn trilinear_cell(p: vec3<f32>, origin: vec3<f32>, h: f32, dims: vec3<u32>) -> Cell {
+    let u = (p - origin) / h;
+    let hi = vec3<f32>(dims - vec3<u32>(1u));
+    let uc = clamp(u, vec3<f32>(0.0), hi);
+    let inside = select(vec3<f32>(0.0), vec3<f32>(1.0), u == uc);
+    // Base node in [0, dims - 2] so base + 1 is a valid node (needs dims >= 2).
+    let b = min(floor(uc), max(hi - vec3<f32>(1.0), vec3<f32>(0.0)));
+    var c: Cell;
+    c.base = vec3<u32>(b);
+    c.t = uc - b;
+    c.inside = inside;
+    return c;
+}
+
+// Value and gradient (world units) of the trilinear interpolant of the 8 corner values
+// c[x + 2y + 4z] at fractional position t; gradient components on clamped axes are 0.
+fn trilinear_eval(c: array<f32, 8>, t: vec3<f32>, h: f32, inside: vec3<f32>) -> vec4<f32> {
+    let c00 = mix(c[0], c[1], t.x);
+    let c10 = mix(c[2], c[3], t.x);
+    let c01 = mix(c[4], c[5], t.x);
+    let c11 = mix(c[6], c[7], t.x);
+    let c0 = mix(c00, c10, t.y);
+    let c1 = mix(c01, c11, t.y);
+    let value = mix(c0, c1, t.z);
+    // d/dx
+    let x0 = mix(c[1] - c[0], c[3] - c[2], t.y);
+    let x1 = mix(c[5] - c[4], c[7] - c[6], t.y);
+    let gx = mix(x0, x1, t.z);
+    // d/dy
+    let y0 = mix(c[2] - c[0], c[3] - c[1], t.x);
+    let y1 = mix(c[6] - c[4], c[7] - c[5], t.x);
+    let gy = mix(y0, y1, t.z);
+    // d/dz
+    let gz = c1 - c0;
+    let g = vec3<f32>(gx, gy, gz) * inside / h;
+    return vec4<f32>(value, g);
+}
