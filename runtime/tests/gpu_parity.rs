@@ -1,7 +1,15 @@
 //! GPU kernels against their CPU references, on whatever Vulkan device exists (lavapipe on
 //! CI). Without a Vulkan device each test prints "skipped: no Vulkan device" and passes.
 
-use dip_runtime::gpu::{GpuContext, GpuGrid, GridDesc, SdfSampler};
+use dip::scene::closest::build_records;
+use dip_runtime::gpu::reference::{
+    NO_CONTACT, bake_reference, rewards_reference, sample_reference,
+};
+use dip_runtime::gpu::{
+    GpuContext, GpuError, GpuGrid, GridDesc, NodeRegion, RewardBatch, RewardConfig, RewardKernel,
+    RewardOutput, SdfBaker, SdfSampler,
+};
+use glam::Vec3;
 
 fn context() -> Option<GpuContext> {
     match GpuContext::new() {
@@ -20,6 +28,38 @@ fn lcg(state: &mut u64) -> f32 {
     ((*state >> 40) as f32) / ((1u64 << 24) as f32)
 }
 
+fn node(desc: &GridDesc, x: u32, y: u32, z: u32) -> [f32; 3] {
+    [
+        desc.origin[0] + x as f32 * desc.h,
+        desc.origin[1] + y as f32 * desc.h,
+        desc.origin[2] + z as f32 * desc.h,
+    ]
+}
+
+/// Grid values of `f` at the nodes, x fastest.
+fn grid_of(desc: &GridDesc, f: impl Fn([f32; 3]) -> f32) -> Vec<f32> {
+    let mut v = Vec::with_capacity(desc.len());
+    for z in 0..desc.dims[2] {
+        for y in 0..desc.dims[1] {
+            for x in 0..desc.dims[0] {
+                v.push(f(node(desc, x, y, z)));
+            }
+        }
+    }
+    v
+}
+
+/// A ball of radius 0.4 around (0.5, 0.5, 0.5) on a 0.05 m grid over [-0.2, 1.2]^3.
+fn sphere() -> (GridDesc, Vec<f32>) {
+    let desc = GridDesc {
+        origin: [-0.2; 3],
+        h: 0.05,
+        dims: [29, 29, 29],
+    };
+    let values = grid_of(&desc, |p| (Vec3::from(p) - Vec3::splat(0.5)).length() - 0.4);
+    (desc, values)
+}
+
 #[test]
 fn sampling_reproduces_a_linear_field_and_its_gradient() {
     let Some(mut ctx) = context() else { return };
@@ -29,19 +69,7 @@ fn sampling_reproduces_a_linear_field_and_its_gradient() {
         dims: [7, 5, 9],
     };
     let a = [0.3f32, -1.2, 0.7];
-    let mut values = Vec::with_capacity(desc.len());
-    for z in 0..desc.dims[2] {
-        for y in 0..desc.dims[1] {
-            for x in 0..desc.dims[0] {
-                let p = [
-                    x as f32 * desc.h + desc.origin[0],
-                    y as f32 * desc.h + desc.origin[1],
-                    z as f32 * desc.h + desc.origin[2],
-                ];
-                values.push(a[0] * p[0] + a[1] * p[1] + a[2] * p[2] + 0.25);
-            }
-        }
-    }
+    let values = grid_of(&desc, |p| a[0] * p[0] + a[1] * p[1] + a[2] * p[2] + 0.25);
     let grid = GpuGrid::from_values(&ctx, desc, &values).unwrap();
     let mut sampler = SdfSampler::new(&ctx).unwrap();
     let mut s = 3u64;
@@ -71,4 +99,418 @@ fn sampling_reproduces_a_linear_field_and_its_gradient() {
             );
         }
     }
+}
+
+#[test]
+fn sampling_matches_the_cpu_reference_inside_and_outside_the_grid() {
+    let Some(mut ctx) = context() else { return };
+    let desc = GridDesc {
+        origin: [0.1, -0.3, 0.0],
+        h: 0.07,
+        dims: [9, 6, 4],
+    };
+    let mut s = 5u64;
+    let values: Vec<f32> = (0..desc.len()).map(|_| lcg(&mut s) * 2.0 - 1.0).collect();
+    let grid = GpuGrid::from_values(&ctx, desc, &values).unwrap();
+    let mut sampler = SdfSampler::new(&ctx).unwrap();
+    let ext = [0, 1, 2].map(|k| (desc.dims[k] - 1) as f32 * desc.h);
+    // Points over 1.6x the extent: a third fall outside and exercise the clamping.
+    let mut points: Vec<[f32; 3]> = (0..3000)
+        .map(|_| [0, 1, 2].map(|k| desc.origin[k] + (lcg(&mut s) * 1.6 - 0.3) * ext[k]))
+        .collect();
+    // Exactly on nodes, on the far faces and corners.
+    points.push(node(&desc, 8, 5, 3));
+    points.push(node(&desc, 0, 0, 0));
+    points.push(node(&desc, 4, 5, 2));
+    let mut out = vec![[0.0f32; 4]; points.len()];
+    sampler.sample(&mut ctx, &grid, &points, &mut out).unwrap();
+    let mut outside = 0;
+    for (p, o) in points.iter().zip(&out) {
+        let r = sample_reference(&desc, &values, *p);
+        if (0..3).any(|k| p[k] < desc.origin[k] || p[k] > desc.origin[k] + ext[k]) {
+            outside += 1;
+        }
+        for k in 0..4 {
+            let tol = if k == 0 { 1e-5 } else { 1e-3 };
+            assert!((o[k] - r[k]).abs() <= tol, "at {p:?}: gpu {o:?} cpu {r:?}");
+        }
+    }
+    assert!(outside > 500, "only {outside} points outside the grid");
+}
+
+#[test]
+fn sampling_gradient_matches_finite_differences() {
+    let Some(mut ctx) = context() else { return };
+    let (desc, values) = sphere();
+    let grid = GpuGrid::from_values(&ctx, desc, &values).unwrap();
+    let mut sampler = SdfSampler::new(&ctx).unwrap();
+    let eps = 1e-3f32;
+    let mut s = 9u64;
+    let mut points = Vec::new();
+    let mut base = Vec::new();
+    while base.len() < 200 {
+        let p = [0, 1, 2].map(|_| lcg(&mut s) * 1.2 - 0.1);
+        // Keep away from cell faces, where the trilinear gradient jumps.
+        let near_face = (0..3).any(|k| {
+            let u = (p[k] - desc.origin[k]) / desc.h;
+            (u - u.round()).abs() < 2.0 * eps / desc.h
+        });
+        if near_face {
+            continue;
+        }
+        base.push(p);
+        points.push(p);
+        for k in 0..3 {
+            let mut a = p;
+            let mut b = p;
+            a[k] += eps;
+            b[k] -= eps;
+            points.push(a);
+            points.push(b);
+        }
+    }
+    let mut out = vec![[0.0f32; 4]; points.len()];
+    sampler.sample(&mut ctx, &grid, &points, &mut out).unwrap();
+    for (i, p) in base.iter().enumerate() {
+        let o = out[7 * i];
+        for k in 0..3 {
+            let fd = (out[7 * i + 1 + 2 * k][0] - out[7 * i + 2 + 2 * k][0]) / (2.0 * eps);
+            assert!(
+                (o[1 + k] - fd).abs() < 2e-2,
+                "axis {k} at {p:?}: analytic {} fd {fd}",
+                o[1 + k]
+            );
+        }
+    }
+}
+
+/// Markers of `n` candidates x `s` frames x 67 markers scattered around the sphere's surface.
+fn marker_batch(n: usize, s: usize, seed: u64) -> (Vec<[f32; 3]>, Vec<bool>) {
+    let mut st = seed;
+    let points = (0..n * s * 67)
+        .map(|_| {
+            let dir = Vec3::new(lcg(&mut st) - 0.5, lcg(&mut st) - 0.5, lcg(&mut st) - 0.5)
+                .normalize_or(Vec3::X);
+            let r = 0.25 + lcg(&mut st) * 0.3; // radius 0.25..0.55: about half inside
+            (Vec3::splat(0.5) + dir * r).to_array()
+        })
+        .collect();
+    // Contact markers: a dozen "feet, gluteus, back" markers.
+    let contact = (0..67).map(|m| m % 6 == 1).collect();
+    (points, contact)
+}
+
+fn assert_rewards_close(gpu: &RewardOutput, cpu: &RewardOutput) {
+    assert_eq!(gpu.point.len(), cpu.point.len());
+    for (i, (g, c)) in gpu.point.iter().zip(&cpu.point).enumerate() {
+        for k in 0..4 {
+            assert!((g[k] - c[k]).abs() < 1e-4, "point {i}: gpu {g:?} cpu {c:?}");
+        }
+    }
+    for (f, (g, c)) in gpu.frames.iter().zip(&cpu.frames).enumerate() {
+        assert!(
+            (g.sums[0] - c.sums[0]).abs() < 1e-4 * (1.0 + c.sums[0]),
+            "frame {f}: {g:?} vs {c:?}"
+        );
+        assert_eq!(g.arg[0], c.arg[0], "frame {f} contact argmin");
+        if c.arg[0] != NO_CONTACT {
+            assert!(
+                (g.sums[1] - c.sums[1]).abs() < 1e-5,
+                "frame {f}: {g:?} vs {c:?}"
+            );
+            assert!(
+                (g.sums[2] - c.sums[2]).abs() < 1e-5,
+                "frame {f}: {g:?} vs {c:?}"
+            );
+        } else {
+            assert!(g.sums[1].is_infinite());
+        }
+        for k in 0..3 {
+            assert!((gpu.frame_contact_grad[f][k] - cpu.frame_contact_grad[f][k]).abs() < 1e-4);
+        }
+    }
+    for (n, (g, c)) in gpu.candidates.iter().zip(&cpu.candidates).enumerate() {
+        for k in 0..4 {
+            assert!(
+                (g.v[k] - c.v[k]).abs() < 1e-3 * (1.0 + c.v[k].abs()),
+                "candidate {n}: {g:?} vs {c:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn rewards_match_the_cpu_reference_for_a_best_of_n_batch() {
+    let Some(mut ctx) = context() else { return };
+    let (desc, values) = sphere();
+    let grid = GpuGrid::from_values(&ctx, desc, &values).unwrap();
+    let mut kernel = RewardKernel::new(&ctx, 16).unwrap();
+    let cfg = RewardConfig::default();
+    // Two shapes through the same kernel: buffers grow, then shrink in use.
+    for (n, s, seed) in [(3usize, 40usize, 1u64), (1, 160, 2), (8, 7, 3)] {
+        let (points, contact) = marker_batch(n, s, seed);
+        let batch = RewardBatch {
+            points: &points,
+            candidates: n,
+            frames: s,
+            markers: 67,
+            contact: &contact,
+        };
+        let mut gpu = RewardOutput::default();
+        kernel
+            .evaluate(&mut ctx, &grid, &batch, &cfg, &mut gpu)
+            .unwrap();
+        let mut cpu = RewardOutput::default();
+        rewards_reference(
+            |p| sample_reference(&desc, &values, p),
+            &batch,
+            &cfg,
+            &mut cpu,
+        );
+        assert_eq!(gpu.frames.len(), n * s);
+        assert_eq!(gpu.candidates.len(), n);
+        let penetrating = cpu.point.iter().filter(|p| p[3] < -cfg.pene_margin).count();
+        assert!(
+            penetrating > points.len() / 10,
+            "test batch must penetrate ({penetrating})"
+        );
+        assert_rewards_close(&gpu, &cpu);
+    }
+}
+
+#[test]
+fn rewards_without_contact_markers_report_none() {
+    let Some(mut ctx) = context() else { return };
+    let (desc, values) = sphere();
+    let grid = GpuGrid::from_values(&ctx, desc, &values).unwrap();
+    let mut kernel = RewardKernel::new(&ctx, 16).unwrap();
+    let (points, _) = marker_batch(2, 5, 4);
+    let contact = vec![false; 67];
+    let batch = RewardBatch {
+        points: &points,
+        candidates: 2,
+        frames: 5,
+        markers: 67,
+        contact: &contact,
+    };
+    let mut gpu = RewardOutput::default();
+    kernel
+        .evaluate(&mut ctx, &grid, &batch, &RewardConfig::default(), &mut gpu)
+        .unwrap();
+    assert!(
+        gpu.frames
+            .iter()
+            .all(|f| f.arg[0] == NO_CONTACT && f.sums[1].is_infinite())
+    );
+    assert!(
+        gpu.candidates
+            .iter()
+            .all(|c| c.v[1] == 0.0 && c.v[3] == 0.0)
+    );
+}
+
+#[test]
+fn reward_gradients_match_finite_differences() {
+    // CPU reference vs central differences; the GPU equals the reference (test above).
+    let (desc, values) = sphere();
+    let sample = |p| sample_reference(&desc, &values, p);
+    let cfg = RewardConfig::default();
+    let (points, contact) = marker_batch(1, 4, 7);
+    let batch = RewardBatch {
+        points: &points,
+        candidates: 1,
+        frames: 4,
+        markers: 67,
+        contact: &contact,
+    };
+    let mut out = RewardOutput::default();
+    rewards_reference(sample, &batch, &cfg, &mut out);
+    let eps = 5e-4f32;
+    let mut checked = 0;
+    let mut moved = points.clone();
+    for i in 0..points.len() {
+        let frame = i / 67;
+        let sdf = out.point[i][3];
+        let (_, g) = (sdf, sample(points[i]));
+        // Skip points near the ReLU kink or a cell face.
+        if (-sdf - cfg.pene_margin).abs() < 0.01 || g[1..].iter().any(|x| !x.is_finite()) {
+            continue;
+        }
+        let near_face = (0..3).any(|k| {
+            let u = (points[i][k] - desc.origin[k]) / desc.h;
+            (u - u.round()).abs() < 2.0 * eps / desc.h
+        });
+        if near_face {
+            continue;
+        }
+        for k in 0..3 {
+            let mut r = [0.0f32; 2];
+            for (j, sgn) in [1.0f32, -1.0].into_iter().enumerate() {
+                moved[i][k] = points[i][k] + sgn * eps;
+                let b = RewardBatch {
+                    points: &moved,
+                    ..batch
+                };
+                let mut o = RewardOutput::default();
+                rewards_reference(sample, &b, &cfg, &mut o);
+                r[j] = o.frames[frame].sums[0];
+            }
+            moved[i][k] = points[i][k];
+            let fd = (r[0] - r[1]) / (2.0 * eps);
+            assert!(
+                (out.point[i][k] - fd).abs() < 2e-2,
+                "point {i} axis {k}: {} vs fd {fd}",
+                out.point[i][k]
+            );
+            if out.point[i][k] != 0.0 {
+                checked += 1;
+            }
+        }
+        // Contact: d min|sdf| / dp at the argmin marker.
+        if out.frames[frame].arg[0] == (i % 67) as u32 && sdf.abs() > 0.01 {
+            for k in 0..3 {
+                let mut r = [0.0f32; 2];
+                for (j, sgn) in [1.0f32, -1.0].into_iter().enumerate() {
+                    moved[i][k] = points[i][k] + sgn * eps;
+                    let b = RewardBatch {
+                        points: &moved,
+                        ..batch
+                    };
+                    let mut o = RewardOutput::default();
+                    rewards_reference(sample, &b, &cfg, &mut o);
+                    r[j] = o.frames[frame].sums[1];
+                }
+                moved[i][k] = points[i][k];
+                let fd = (r[0] - r[1]) / (2.0 * eps);
+                let an = out.frame_contact_grad[frame][k];
+                assert!(
+                    (an - fd).abs() < 2e-2,
+                    "contact frame {frame} axis {k}: {an} vs fd {fd}"
+                );
+            }
+        }
+    }
+    assert!(
+        checked > 50,
+        "only {checked} non-zero gradient components checked"
+    );
+}
+
+#[test]
+fn reward_batches_with_inconsistent_sizes_are_rejected() {
+    let Some(mut ctx) = context() else { return };
+    let (desc, values) = sphere();
+    let grid = GpuGrid::from_values(&ctx, desc, &values).unwrap();
+    let mut kernel = RewardKernel::new(&ctx, 16).unwrap();
+    let (points, contact) = marker_batch(1, 3, 1);
+    let mut out = RewardOutput::default();
+    let bad = RewardBatch {
+        points: &points,
+        candidates: 1,
+        frames: 4,
+        markers: 67,
+        contact: &contact,
+    };
+    let err = kernel
+        .evaluate(&mut ctx, &grid, &bad, &RewardConfig::default(), &mut out)
+        .unwrap_err();
+    assert!(matches!(err, GpuError::SizeMismatch { .. }), "{err}");
+    let bad = RewardBatch {
+        points: &points,
+        candidates: 1,
+        frames: 3,
+        markers: 67,
+        contact: &contact[..10],
+    };
+    let err = kernel
+        .evaluate(&mut ctx, &grid, &bad, &RewardConfig::default(), &mut out)
+        .unwrap_err();
+    assert!(err.to_string().contains("contact mask"), "{err}");
+}
+
+/// A closed unit cube (outward faces) offset to (0.2, 0.2, 0.2).
+fn cube_records() -> Vec<dip::scene::gpu_layout::TriangleRecord> {
+    let v: Vec<Vec3> = (0..8)
+        .map(|i| {
+            Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32) * 0.6
+                + Vec3::splat(0.2)
+        })
+        .collect();
+    let quads = [
+        [0, 2, 3, 1],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 6, 7, 3],
+        [0, 4, 6, 2],
+        [1, 3, 7, 5],
+    ];
+    let mut t = Vec::new();
+    for q in quads {
+        t.push([q[0], q[1], q[2]]);
+        t.push([q[0], q[2], q[3]]);
+    }
+    build_records(&v, &t)
+}
+
+#[test]
+fn bake_matches_the_brute_force_cpu_bake_on_a_closed_cube() {
+    let Some(mut ctx) = context() else { return };
+    let desc = GridDesc {
+        origin: [0.013, -0.021, 0.007],
+        h: 0.037,
+        dims: [29, 27, 30],
+    };
+    let records = cube_records();
+    let tau = 0.12;
+    let mut grid = GpuGrid::filled(&ctx, desc, 7.0).unwrap();
+    let mut baker = SdfBaker::new(&ctx).unwrap();
+    let region = NodeRegion::all(desc.dims);
+    baker
+        .bake(&mut ctx, &mut grid, &records, region, tau)
+        .unwrap();
+    let mut cpu = vec![7.0f32; desc.len()];
+    bake_reference(&desc, &mut cpu, &records, &region, tau);
+    let mut inside = 0;
+    for (i, (g, c)) in grid.values().iter().zip(&cpu).enumerate() {
+        assert!((g - c).abs() < 1e-5, "node {i}: gpu {g} cpu {c}");
+        if *c < 0.0 {
+            inside += 1;
+        }
+    }
+    assert!(inside > 100, "the band must hold inside nodes ({inside})");
+}
+
+#[test]
+fn bake_of_a_region_leaves_the_rest_of_the_grid_untouched() {
+    let Some(mut ctx) = context() else { return };
+    let desc = GridDesc {
+        origin: [0.0; 3],
+        h: 0.05,
+        dims: [21, 22, 23],
+    };
+    let records = cube_records();
+    let tau = 0.1;
+    let mut grid = GpuGrid::filled(&ctx, desc, 9.0).unwrap();
+    let mut baker = SdfBaker::new(&ctx).unwrap();
+    let region = NodeRegion {
+        min: [3, 5, 2],
+        max: [14, 11, 21],
+    };
+    let stats = baker
+        .bake(&mut ctx, &mut grid, &records, region, tau)
+        .unwrap();
+    assert!(stats.pairs > 0);
+    let mut cpu = vec![9.0f32; desc.len()];
+    bake_reference(&desc, &mut cpu, &records, &region, tau);
+    for (i, (g, c)) in grid.values().iter().zip(&cpu).enumerate() {
+        assert!((g - c).abs() < 1e-5, "node {i}: gpu {g} cpu {c}");
+    }
+    let outside = NodeRegion {
+        min: [0; 3],
+        max: [22, 22, 23],
+    };
+    let err = baker
+        .bake(&mut ctx, &mut grid, &records, outside, tau)
+        .unwrap_err();
+    assert!(err.to_string().contains("not inside the grid"), "{err}");
 }

@@ -1,0 +1,167 @@
+//! CPU references of the reward kernel: the same outputs as [`RewardKernel`] from a plain
+//! loop, given any SDF sampler (the scene's CPU trilinear sampler in tests and on machines
+//! without Vulkan).
+//!
+//! [`RewardKernel`]: super::rewards::RewardKernel
+
+use super::layout::{CandidateReward, FrameReward};
+use super::rewards::{RewardBatch, RewardConfig, RewardOutput};
+
+/// Marker index meaning "no contact marker in this frame".
+pub const NO_CONTACT: u32 = u32::MAX;
+
+/// Evaluates the scene reward terms on the CPU.
+///
+/// `sample(p)` returns (sdf, d sdf/dx, d sdf/dy, d sdf/dz) at `p`. Per point: the gradient of
+/// ReLU(-sdf - margin) (zero where the ReLU is inactive) and the sdf. Per frame: the sum of
+/// the penetration terms and the min |sdf| over contact markers (ties: lowest marker index)
+/// with d|sdf|/dp = sign(sdf) grad at that marker (sign(0) = +1). Per candidate: sum and max
+/// over frames of the penetration sums, sum of max(contact_min - eps, 0), frames counted.
+/// `out` is resized to fit.
+pub fn rewards_reference<F>(
+    sample: F,
+    batch: &RewardBatch<'_>,
+    cfg: &RewardConfig,
+    out: &mut RewardOutput,
+) where
+    F: Fn([f32; 3]) -> [f32; 4],
+{
+    let (n_c, n_s, n_m) = (batch.candidates, batch.frames, batch.markers);
+    out.point.clear();
+    out.frames.clear();
+    out.frame_contact_grad.clear();
+    out.candidates.clear();
+    for n in 0..n_c {
+        let mut cand = [0.0f32; 4];
+        for s in 0..n_s {
+            let mut pene = 0.0f32;
+            let mut best: Option<(f32, u32, f32, [f32; 3])> = None;
+            for m in 0..n_m {
+                let p = batch.points[(n * n_s + s) * n_m + m];
+                let [sdf, gx, gy, gz] = sample(p);
+                let x = -sdf - cfg.pene_margin;
+                if x > 0.0 {
+                    pene += x;
+                    out.point.push([-gx, -gy, -gz, sdf]);
+                } else {
+                    out.point.push([0.0, 0.0, 0.0, sdf]);
+                }
+                if batch.contact[m] {
+                    let a = sdf.abs();
+                    if best.is_none_or(|b| a < b.0) {
+                        let g = if sdf < 0.0 {
+                            [-gx, -gy, -gz]
+                        } else {
+                            [gx, gy, gz]
+                        };
+                        best = Some((a, m as u32, sdf, g));
+                    }
+                }
+            }
+            let (cmin, arg, csdf, cg) = best.unwrap_or((f32::INFINITY, NO_CONTACT, 0.0, [0.0; 3]));
+            out.frames.push(FrameReward {
+                sums: [pene, cmin, csdf, 0.0],
+                arg: [arg, 0, 0, 0],
+            });
+            out.frame_contact_grad.push([cg[0], cg[1], cg[2], 0.0]);
+            cand[0] += pene;
+            if arg != NO_CONTACT {
+                cand[1] += (cmin - cfg.contact_eps).max(0.0);
+                cand[3] += 1.0;
+            }
+            cand[2] = cand[2].max(pene);
+        }
+        out.candidates.push(CandidateReward { v: cand });
+    }
+}
+
+/// CPU mirror of the WGSL trilinear lookup (`trilinear_cell` / `trilinear_eval` in
+/// `shaders/common.wgsl`): (sdf, gradient) at `p` on the grid `desc` with `values` (x fastest).
+///
+/// The point is clamped into the grid's extent; the gradient is that of the trilinear
+/// interpolant, with zero components along clamped axes. `values.len()` must equal
+/// `desc.len()` and every dimension must be >= 2 (see [`GridDesc::validate`]).
+///
+/// [`GridDesc::validate`]: super::sdf::GridDesc::validate
+pub fn sample_reference(desc: &super::sdf::GridDesc, values: &[f32], p: [f32; 3]) -> [f32; 4] {
+    let mut base = [0usize; 3];
+    let mut t = [0.0f32; 3];
+    let mut inside = [0.0f32; 3];
+    for k in 0..3 {
+        let u = (p[k] - desc.origin[k]) / desc.h;
+        let hi = (desc.dims[k] - 1) as f32;
+        let uc = u.clamp(0.0, hi);
+        inside[k] = if u == uc { 1.0 } else { 0.0 };
+        let b = uc.floor().min((hi - 1.0).max(0.0));
+        base[k] = b as usize;
+        t[k] = uc - b;
+    }
+    let [nx, ny, nz] = desc.dims.map(|d| d as usize);
+    let mut c = [0.0f32; 8];
+    for (k, ck) in c.iter_mut().enumerate() {
+        let x = (base[0] + (k & 1)).min(nx - 1);
+        let y = (base[1] + ((k >> 1) & 1)).min(ny - 1);
+        let z = (base[2] + ((k >> 2) & 1)).min(nz - 1);
+        *ck = values[x + nx * (y + ny * z)];
+    }
+    let mix = |a: f32, b: f32, s: f32| a * (1.0 - s) + b * s;
+    let c00 = mix(c[0], c[1], t[0]);
+    let c10 = mix(c[2], c[3], t[0]);
+    let c01 = mix(c[4], c[5], t[0]);
+    let c11 = mix(c[6], c[7], t[0]);
+    let c0 = mix(c00, c10, t[1]);
+    let c1 = mix(c01, c11, t[1]);
+    let value = mix(c0, c1, t[2]);
+    let gx = mix(
+        mix(c[1] - c[0], c[3] - c[2], t[1]),
+        mix(c[5] - c[4], c[7] - c[6], t[1]),
+        t[2],
+    );
+    let gy = mix(
+        mix(c[2] - c[0], c[3] - c[1], t[0]),
+        mix(c[6] - c[4], c[7] - c[5], t[0]),
+        t[2],
+    );
+    let gz = c1 - c0;
+    [
+        value,
+        gx * inside[0] / desc.h,
+        gy * inside[1] / desc.h,
+        gz * inside[2] / desc.h,
+    ]
+}
+
+/// Brute-force CPU bake of `region`: per node, the closest record (first one on ties) by
+/// [`dip::scene::closest::signed_distance_to_record`]; sign * distance within `tau`, else
+/// `+tau`. Writes into `values` (x fastest, the whole grid) and leaves other nodes alone.
+pub fn bake_reference(
+    desc: &super::sdf::GridDesc,
+    values: &mut [f32],
+    records: &[dip::scene::gpu_layout::TriangleRecord],
+    region: &super::bake::NodeRegion,
+    tau: f32,
+) {
+    let [nx, ny, _] = desc.dims.map(|d| d as usize);
+    for z in region.min[2]..region.max[2] {
+        for y in region.min[1]..region.max[1] {
+            for x in region.min[0]..region.max[0] {
+                let p = glam::Vec3::new(
+                    desc.origin[0] + x as f32 * desc.h,
+                    desc.origin[1] + y as f32 * desc.h,
+                    desc.origin[2] + z as f32 * desc.h,
+                );
+                let mut best = f32::INFINITY;
+                let mut signed = tau;
+                for r in records {
+                    let (sd, _, _) = dip::scene::closest::signed_distance_to_record(p, r);
+                    if sd.abs() < best {
+                        best = sd.abs();
+                        signed = sd;
+                    }
+                }
+                values[x as usize + nx * (y as usize + ny * z as usize)] =
+                    if best <= tau { signed } else { tau };
+            }
+        }
+    }
+}
