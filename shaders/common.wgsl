@@ -78,24 +78,20 @@ fn trilinear_cell(p: vec3<f32>, origin: vec3<f32>, h: f32, dims: vec3<u32>) -> C
 
 // Value and gradient (world units) of the trilinear interpolant of the 8 corner values
 // c[x + 2y + 4z] at fractional position t; gradient components on clamped axes are 0.
+// Operation for operation the CPU reference SdfGrid::sample_grad (src/scene/sample.rs).
 fn trilinear_eval(c: array<f32, 8>, t: vec3<f32>, h: f32, inside: vec3<f32>) -> vec4<f32> {
-    let c00 = mix(c[0], c[1], t.x);
-    let c10 = mix(c[2], c[3], t.x);
-    let c01 = mix(c[4], c[5], t.x);
-    let c11 = mix(c[6], c[7], t.x);
-    let c0 = mix(c00, c10, t.y);
-    let c1 = mix(c01, c11, t.y);
-    let value = mix(c0, c1, t.z);
-    // d/dx
-    let x0 = mix(c[1] - c[0], c[3] - c[2], t.y);
-    let x1 = mix(c[5] - c[4], c[7] - c[6], t.y);
-    let gx = mix(x0, x1, t.z);
-    // d/dy
-    let y0 = mix(c[2] - c[0], c[3] - c[1], t.x);
-    let y1 = mix(c[6] - c[4], c[7] - c[5], t.x);
-    let gy = mix(y0, y1, t.z);
-    // d/dz
-    let gz = c1 - c0;
-    let g = vec3<f32>(gx, gy, gz) * inside / h;
+    let c00 = c[0] + t.x * (c[1] - c[0]);
+    let c10 = c[2] + t.x * (c[3] - c[2]);
+    let c01 = c[4] + t.x * (c[5] - c[4]);
+    let c11 = c[6] + t.x * (c[7] - c[6]);
+    let c0 = c00 + t.y * (c10 - c00);
+    let c1 = c01 + t.y * (c11 - c01);
+    let value = c0 + t.z * (c1 - c0);
+    let dx0 = (c[1] - c[0]) + t.y * ((c[3] - c[2]) - (c[1] - c[0]));
+    let dx1 = (c[5] - c[4]) + t.y * ((c[7] - c[6]) - (c[5] - c[4]));
+    let dx = dx0 + t.z * (dx1 - dx0);
+    let dy = (c10 - c00) + t.z * ((c11 - c01) - (c10 - c00));
+    let dz = c1 - c0;
+    let g = vec3<f32>(dx, dy, dz) / h * inside;
     return vec4<f32>(value, g);
 }

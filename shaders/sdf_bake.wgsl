@@ -4,7 +4,7 @@
 // Per node: the closest triangle (Ericson's closest point, a line-by-line port of
 // src/scene/closest.rs), its distance, and the sign of dot(p - q, n[feature]) with the
 // angle-weighted pseudo-normal of the closest feature. Nodes with no triangle within the
-// band get +band; others get sign * distance (|value| <= band).
+// band get +band; others get sign * min(distance, band) (src/scene/sdf.rs).
 
 @group(0) @binding(0) var<storage, read_write> grid: array<f32>;
 @group(0) @binding(1) var<storage, read> tris: array<TriangleRecord>;
@@ -75,22 +75,26 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     let brick = wid.x + bricks.x * (wid.y + bricks.y * wid.z);
     let p = params.origin_h.xyz + vec3<f32>(node) * params.origin_h.w;
     let tau = params.band.x;
-    var best = bitcast<f32>(0x7f800000u);
+    // As the CPU query (Scene::closest_point with max_dist = tau): squared distances,
+    // candidates with d^2 <= tau^2, first strictly smaller d^2 wins.
+    var best_d2 = tau * tau;
+    var found = false;
     var sign = 1.0;
     let end = brick_offsets[brick + 1u];
     for (var k = brick_offsets[brick]; k < end; k++) {
         let t = tris[brick_tris[k]];
         let c = closest_point_on_triangle(p, t.v[0].xyz, t.v[1].xyz, t.v[2].xyz);
         let d = p - c.q;
-        let dist = length(d);
-        if dist < best {
-            best = dist;
+        let d2 = dot(d, d);
+        if d2 < best_d2 || (!found && d2 <= best_d2) {
+            best_d2 = d2;
+            found = true;
             sign = select(1.0, -1.0, dot(d, t.n[c.feature].xyz) < 0.0);
         }
     }
     var value = tau;
-    if best <= tau {
-        value = sign * best;
+    if found {
+        value = sign * min(sqrt(best_d2), tau);
     }
     grid[grid_index(node, params.dims_count.xyz)] = value;
 }

@@ -514,3 +514,118 @@ fn bake_of_a_region_leaves_the_rest_of_the_grid_untouched() {
         .unwrap_err();
     assert!(err.to_string().contains("not inside the grid"), "{err}");
 }
+
+/// (some, any) record at the minimum squared distance from `p` gives (negative, positive) sign.
+fn tie_signs(
+    records: &[dip::scene::gpu_layout::TriangleRecord],
+    p: Vec3,
+    tau: f32,
+) -> (bool, bool) {
+    let mut best = tau * tau;
+    let mut hits = Vec::new();
+    for r in records {
+        let (q, f) = dip::scene::closest::closest_point_on_triangle(
+            p,
+            r.vertex(0),
+            r.vertex(1),
+            r.vertex(2),
+        );
+        let d2 = (p - q).length_squared();
+        if d2 < best {
+            best = d2;
+            hits.clear();
+        }
+        if d2 == best {
+            hits.push((p - q).dot(r.normal(f)) < 0.0);
+        }
+    }
+    (hits.iter().any(|&n| n), hits.iter().any(|&n| !n))
+}
+
+#[test]
+fn bake_matches_the_cpu_bvh_bake_on_real_hololens_blocks() {
+    use dip::scene::load::shared_data_path;
+    use dip::scene::mesh::Scene;
+    let Some(path) = shared_data_path("scenes/mrtk_hololens_office/ExampleSpatialMesh.room") else {
+        eprintln!("skipped: shared data not found");
+        return;
+    };
+    let Some(mut ctx) = context() else { return };
+    let blocks = dip::scene::room::load_room(&path).expect("the HoloLens scan loads");
+    let (scene, errors) = Scene::from_blocks(blocks);
+    assert!(errors.len() < 10, "{} blocks rejected", errors.len());
+    // The region around one block: its own triangles and those of its neighbours matter.
+    let first = scene
+        .blocks()
+        .max_by_key(|b| b.records.len())
+        .expect("a block");
+    let tau = 0.1f32;
+    let h = 0.04f32;
+    let b = first.aabb.expanded(0.1);
+    let dims = ((b.max - b.min) / h).ceil().as_uvec3() + glam::UVec3::ONE;
+    let desc = GridDesc {
+        origin: b.min.to_array(),
+        h,
+        dims: dims.to_array(),
+    };
+    let records = scene.records_near(b, tau);
+    let mut grid = GpuGrid::filled(&ctx, desc, 0.0).unwrap();
+    let mut baker = SdfBaker::new(&ctx).unwrap();
+    let stats = baker
+        .bake(
+            &mut ctx,
+            &mut grid,
+            &records,
+            NodeRegion::all(desc.dims),
+            tau,
+        )
+        .unwrap();
+    let (mut near, mut inside, mut mismatched) = (0, 0, 0);
+    let mut worst = 0.0f32;
+    for z in 0..dims.z {
+        for y in 0..dims.y {
+            for x in 0..dims.x {
+                let p = Vec3::from(node(&desc, x, y, z));
+                let cpu = match scene.closest_point(p, tau) {
+                    Some(hit) => hit.sign(p) * hit.distance.min(tau),
+                    None => tau,
+                };
+                let gpu = grid.values()[(x + dims.x * (y + dims.y * z)) as usize];
+                worst = worst.max((gpu.abs() - cpu.abs()).abs());
+                if (gpu - cpu).abs() > 1e-5 {
+                    mismatched += 1;
+                    // Must be an exact tie: equidistant records whose pseudo-normals disagree.
+                    let signs = tie_signs(&records, p, tau);
+                    assert!(
+                        signs.0 && signs.1,
+                        "node {p}: gpu {gpu} cpu {cpu} without a tie of opposite signs"
+                    );
+                }
+                near += usize::from(cpu < tau);
+                inside += usize::from(cpu < 0.0);
+            }
+        }
+    }
+    eprintln!(
+        "hololens block {}: {} records, {} nodes, {} in band, {} inside, {} bricks, {} pairs, \
+         worst |d| difference {worst:e}, {mismatched} nodes differ",
+        first.id,
+        records.len(),
+        desc.len(),
+        near,
+        inside,
+        stats.bricks,
+        stats.pairs
+    );
+    assert!(
+        near > 1000 && inside > 100,
+        "the region must cut the surface ({near} / {inside})"
+    );
+    assert!(worst < 1e-5, "distance magnitudes differ by {worst}");
+    // Only exact ties between triangles of different blocks may pick different pseudo-normals.
+    assert!(
+        mismatched * 1000 <= desc.len(),
+        "{mismatched} of {} nodes differ",
+        desc.len()
+    );
+}

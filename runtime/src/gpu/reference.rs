@@ -104,36 +104,30 @@ pub fn sample_reference(desc: &super::sdf::GridDesc, values: &[f32], p: [f32; 3]
         let z = (base[2] + ((k >> 2) & 1)).min(nz - 1);
         *ck = values[x + nx * (y + ny * z)];
     }
-    let mix = |a: f32, b: f32, s: f32| a * (1.0 - s) + b * s;
-    let c00 = mix(c[0], c[1], t[0]);
-    let c10 = mix(c[2], c[3], t[0]);
-    let c01 = mix(c[4], c[5], t[0]);
-    let c11 = mix(c[6], c[7], t[0]);
-    let c0 = mix(c00, c10, t[1]);
-    let c1 = mix(c01, c11, t[1]);
-    let value = mix(c0, c1, t[2]);
-    let gx = mix(
-        mix(c[1] - c[0], c[3] - c[2], t[1]),
-        mix(c[5] - c[4], c[7] - c[6], t[1]),
-        t[2],
-    );
-    let gy = mix(
-        mix(c[2] - c[0], c[3] - c[1], t[0]),
-        mix(c[6] - c[4], c[7] - c[5], t[0]),
-        t[2],
-    );
+    let c00 = c[0] + t[0] * (c[1] - c[0]);
+    let c10 = c[2] + t[0] * (c[3] - c[2]);
+    let c01 = c[4] + t[0] * (c[5] - c[4]);
+    let c11 = c[6] + t[0] * (c[7] - c[6]);
+    let c0 = c00 + t[1] * (c10 - c00);
+    let c1 = c01 + t[1] * (c11 - c01);
+    let value = c0 + t[2] * (c1 - c0);
+    let dx0 = (c[1] - c[0]) + t[1] * ((c[3] - c[2]) - (c[1] - c[0]));
+    let dx1 = (c[5] - c[4]) + t[1] * ((c[7] - c[6]) - (c[5] - c[4]));
+    let gx = dx0 + t[2] * (dx1 - dx0);
+    let gy = (c10 - c00) + t[2] * ((c11 - c01) - (c10 - c00));
     let gz = c1 - c0;
     [
         value,
-        gx * inside[0] / desc.h,
-        gy * inside[1] / desc.h,
-        gz * inside[2] / desc.h,
+        gx / desc.h * inside[0],
+        gy / desc.h * inside[1],
+        gz / desc.h * inside[2],
     ]
 }
 
-/// Brute-force CPU bake of `region`: per node, the closest record (first one on ties) by
-/// [`dip::scene::closest::signed_distance_to_record`]; sign * distance within `tau`, else
-/// `+tau`. Writes into `values` (x fastest, the whole grid) and leaves other nodes alone.
+/// Brute-force CPU bake of `region`, the same rule as the scene's BVH bake
+/// (`dip::scene::sdf`): per node, the record with the smallest squared distance within
+/// `tau^2` (first one on ties), value sign * min(distance, tau) with the pseudo-normal sign,
+/// `+tau` when none is within the band. Writes into `values` (x fastest, the whole grid) and leaves other nodes alone.
 pub fn bake_reference(
     desc: &super::sdf::GridDesc,
     values: &mut [f32],
@@ -150,17 +144,24 @@ pub fn bake_reference(
                     desc.origin[1] + y as f32 * desc.h,
                     desc.origin[2] + z as f32 * desc.h,
                 );
-                let mut best = f32::INFINITY;
-                let mut signed = tau;
+                let mut best_d2 = tau * tau;
+                let mut found: Option<f32> = None;
                 for r in records {
-                    let (sd, _, _) = dip::scene::closest::signed_distance_to_record(p, r);
-                    if sd.abs() < best {
-                        best = sd.abs();
-                        signed = sd;
+                    let (q, f) = dip::scene::closest::closest_point_on_triangle(
+                        p,
+                        r.vertex(0),
+                        r.vertex(1),
+                        r.vertex(2),
+                    );
+                    let d = p - q;
+                    let d2 = d.length_squared();
+                    if d2 < best_d2 || (found.is_none() && d2 <= best_d2) {
+                        best_d2 = d2;
+                        found = Some(if d.dot(r.normal(f)) < 0.0 { -1.0 } else { 1.0 });
                     }
                 }
                 values[x as usize + nx * (y as usize + ny * z as usize)] =
-                    if best <= tau { signed } else { tau };
+                    found.map_or(tau, |sign| sign * best_d2.sqrt().min(tau));
             }
         }
     }
