@@ -4,6 +4,7 @@
 //! The Vulkan loader is opened at run time (`ash::Entry::load`), so a machine without
 //! libvulkan runs and gets [`GpuError::NoLoader`] instead of a crash.
 
+pub mod backend;
 pub mod bake;
 pub mod buffer;
 pub mod context;
@@ -15,6 +16,7 @@ pub mod rewards;
 pub mod sdf;
 pub mod shaders;
 
+pub use backend::{BackendChoice, BackendKind, SceneCompute, VulkanScene};
 pub use bake::{BakeStats, NodeRegion, SdfBaker};
 pub use buffer::{BufferRef, GpuBuffer};
 pub use context::{DeviceInfo, DeviceKind, GpuContext, Recorder, SubmitTiming};
