@@ -1,8 +1,10 @@
-// Scene rewards of a best-of-N batch in one submission: for every marker of every frame of
-// every candidate (points laid out [N][S][M] as packed xyz), the penetration term
-// ReLU(-sdf - margin) and its gradient, and for contact markers |sdf|; reduced per frame
-// (sum of penetration, min |sdf| over contact markers with its argmin) by `frames`, then per
-// candidate by `candidates`. CPU reference: runtime/src/gpu/reference.rs.
+// Scene rewards of a best-of-N batch in one submission of three dispatches: `points` (one
+// invocation per marker of every frame of every candidate, points laid out [N][S][M] as
+// packed xyz) samples the SDF and writes the penetration term's gradient; `frames` (one
+// invocation per frame) reduces the penetration sum and the min |sdf| over contact markers
+// with its argmin; `candidates` (one invocation per candidate) sums over frames. Sequential
+// reductions, in the CPU reference's order (runtime/src/gpu/reference.rs). No workgroup
+// barriers: on lavapipe a barrier-based tree reduction was 10x slower than this.
 
 @group(0) @binding(0) var<storage, read> grid: array<f32>;
 @group(0) @binding(1) var<storage, read> points: array<f32>;
@@ -17,16 +19,12 @@
 // Per frame [N][S]: xyz = d min|sdf| / d p at the argmin marker, w = 0.
 @group(0) @binding(6) var<storage, read_write> frame_contact_grad: array<vec4<f32>>;
 
+// Per point: (sdf, d sdf/dx, d sdf/dy, d sdf/dz), read by `frames` for contact markers.
+@group(0) @binding(7) var<storage, read_write> point_sample: array<vec4<f32>>;
+
 var<immediate> params: RewardParams;
 
-const WG: u32 = 64u;
 const NONE: u32 = 0xffffffffu;
-
-var<workgroup> wg_pene: array<f32, WG>;
-var<workgroup> wg_cmin: array<f32, WG>;
-var<workgroup> wg_carg: array<u32, WG>;
-var<workgroup> wg_csdf: array<f32, WG>;
-var<workgroup> wg_cgrad: array<vec3<f32>, WG>;
 
 fn sample_grid(p: vec3<f32>) -> vec4<f32> {
     let dims = params.dims.xyz;
@@ -39,85 +37,74 @@ fn sample_grid(p: vec3<f32>) -> vec4<f32> {
     return trilinear_eval(c, cell.t, params.origin_h.w, cell.inside);
 }
 
-// Strictly better contact candidate: smaller |sdf|, ties to the smaller marker index.
-fn better(a_val: f32, a_arg: u32, b_val: f32, b_arg: u32) -> bool {
-    return a_arg != NONE && (b_arg == NONE || a_val < b_val || (a_val == b_val && a_arg < b_arg));
+// One invocation per point (global id x).
+@compute @workgroup_size(64)
+fn points_main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    let total = params.dims.w * params.shape.x * params.shape.y;
+    if i >= total {
+        return;
+    }
+    let p = vec3<f32>(points[3u * i], points[3u * i + 1u], points[3u * i + 2u]);
+    let s = sample_grid(p);
+    var dp = vec3<f32>(0.0);
+    if -s.x - params.consts.x > 0.0 {
+        dp = -s.yzw;
+    }
+    point_out[i] = vec4<f32>(dp, s.x);
+    point_sample[i] = s;
 }
 
-// One workgroup per frame: workgroup id x = frame s, y = candidate n.
+// One invocation per frame (global id x = n * S + s), after `points_main`.
 @compute @workgroup_size(64)
-fn frames(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn frames(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let frame = gid.x;
+    if frame >= params.shape.x * params.shape.y {
+        return;
+    }
     let m_count = params.dims.w;
-    let frame = wid.y * params.shape.x + wid.x;
     let margin = params.consts.x;
     var pene = 0.0;
-    var cmin = 0.0;
+    var cmin = bitcast<f32>(0x7f800000u);
     var carg = NONE;
     var csdf = 0.0;
     var cgrad = vec3<f32>(0.0);
-    for (var m = lid; m < m_count; m += WG) {
-        let i = frame * m_count + m;
-        let p = vec3<f32>(points[3u * i], points[3u * i + 1u], points[3u * i + 2u]);
-        let s = sample_grid(p);
-        let sdf = s.x;
-        let g = s.yzw;
-        let x = -sdf - margin;
-        var dp = vec3<f32>(0.0);
+    for (var m = 0u; m < m_count; m++) {
+        let s = point_sample[frame * m_count + m];
+        let x = -s.x - margin;
         if x > 0.0 {
             pene += x;
-            dp = -g;
         }
-        point_out[i] = vec4<f32>(dp, sdf);
         if contact_mask[m] != 0u {
-            let a = abs(sdf);
-            if better(a, m, cmin, carg) {
+            let a = abs(s.x);
+            if carg == NONE || a < cmin {
                 cmin = a;
                 carg = m;
-                csdf = sdf;
+                csdf = s.x;
                 // d|sdf|/dp = sign(sdf) grad (sign(0) = +1).
-                cgrad = select(g, -g, sdf < 0.0);
+                cgrad = select(s.yzw, -s.yzw, s.x < 0.0);
             }
         }
     }
-    wg_pene[lid] = pene;
-    wg_cmin[lid] = cmin;
-    wg_carg[lid] = carg;
-    wg_csdf[lid] = csdf;
-    wg_cgrad[lid] = cgrad;
-    workgroupBarrier();
-    for (var stride = WG / 2u; stride > 0u; stride >>= 1u) {
-        if lid < stride {
-            let o = lid + stride;
-            wg_pene[lid] += wg_pene[o];
-            if better(wg_cmin[o], wg_carg[o], wg_cmin[lid], wg_carg[lid]) {
-                wg_cmin[lid] = wg_cmin[o];
-                wg_carg[lid] = wg_carg[o];
-                wg_csdf[lid] = wg_csdf[o];
-                wg_cgrad[lid] = wg_cgrad[o];
-            }
-        }
-        workgroupBarrier();
-    }
-    if lid == 0u {
-        var r: FrameReward;
-        let has = wg_carg[0] != NONE;
-        r.sums = vec4<f32>(wg_pene[0], select(bitcast<f32>(0x7f800000u), wg_cmin[0], has), wg_csdf[0], 0.0);
-        r.arg = vec4<u32>(wg_carg[0], 0u, 0u, 0u);
-        frame_out[frame] = r;
-        frame_contact_grad[frame] = vec4<f32>(wg_cgrad[0], 0.0);
-    }
+    var r: FrameReward;
+    r.sums = vec4<f32>(pene, cmin, csdf, 0.0);
+    r.arg = vec4<u32>(carg, 0u, 0u, 0u);
+    frame_out[frame] = r;
+    frame_contact_grad[frame] = vec4<f32>(cgrad, 0.0);
 }
 
-var<workgroup> wg_sum: array<vec4<f32>, WG>;
-
-// One workgroup per candidate (workgroup id x = n), after `frames`.
+// One invocation per candidate (global id x = n), after `frames`.
 @compute @workgroup_size(64)
-fn candidates(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let n = gid.x;
+    if n >= params.shape.y {
+        return;
+    }
     let s_count = params.shape.x;
     let eps = params.consts.y;
     var acc = vec4<f32>(0.0);
-    for (var s = lid; s < s_count; s += WG) {
-        let r = frame_out[wid.x * s_count + s];
+    for (var s = 0u; s < s_count; s++) {
+        let r = frame_out[n * s_count + s];
         acc.x += r.sums.x;
         if r.arg.x != NONE {
             acc.y += max(r.sums.y - eps, 0.0);
@@ -125,17 +112,5 @@ fn candidates(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         }
         acc.z = max(acc.z, r.sums.x);
     }
-    wg_sum[lid] = acc;
-    workgroupBarrier();
-    for (var stride = WG / 2u; stride > 0u; stride >>= 1u) {
-        if lid < stride {
-            let a = wg_sum[lid];
-            let b = wg_sum[lid + stride];
-            wg_sum[lid] = vec4<f32>(a.x + b.x, a.y + b.y, max(a.z, b.z), a.w + b.w);
-        }
-        workgroupBarrier();
-    }
-    if lid == 0u {
-        candidate_out[wid.x].v = wg_sum[0];
-    }
+    candidate_out[n].v = acc;
 }

@@ -1,6 +1,6 @@
 //! Scene rewards of a best-of-N batch on the device (`shaders/rewards.wgsl`): penetration
 //! and contact terms with gradients for all markers of all frames of all candidates in one
-//! submission (two dispatches: per-frame reduction, then per-candidate reduction).
+//! submission (three dispatches: per point, per-frame reduction, per-candidate reduction).
 
 use super::buffer::GpuBuffer;
 use super::context::{GpuContext, SubmitTiming};
@@ -90,8 +90,10 @@ pub struct RewardOutput {
 /// The rewards kernels and their device buffers (grown to the largest batch seen).
 #[derive(Debug)]
 pub struct RewardKernel {
+    points_kernel: ComputeKernel,
     frames_kernel: ComputeKernel,
     candidates_kernel: ComputeKernel,
+    point_sample: GpuBuffer<[f32; 4]>,
     points: GpuBuffer<f32>,
     contact: GpuBuffer<u32>,
     point_out: GpuBuffer<[f32; 4]>,
@@ -101,7 +103,8 @@ pub struct RewardKernel {
     contact_host: Vec<u32>,
 }
 
-const BINDINGS: u32 = 7;
+const BINDINGS: u32 = 8;
+const WG: u32 = 64;
 
 impl RewardKernel {
     /// Builds both pipelines and buffers for a first batch of `capacity_points` points.
@@ -110,6 +113,14 @@ impl RewardKernel {
     /// Pipeline or buffer creation failure.
     pub fn new(ctx: &GpuContext, capacity_points: usize) -> GpuResult<Self> {
         let push = std::mem::size_of::<RewardParams>() as u32;
+        let points_kernel = ComputeKernel::new(
+            ctx,
+            "rewards.points",
+            shaders::REWARDS,
+            "points_main",
+            BINDINGS,
+            push,
+        )?;
         let frames_kernel = ComputeKernel::new(
             ctx,
             "rewards.frames",
@@ -128,6 +139,8 @@ impl RewardKernel {
         )?;
         let cap = capacity_points.max(1);
         Ok(Self {
+            points_kernel,
+            point_sample: GpuBuffer::zeroed(ctx, cap)?,
             frames_kernel,
             candidates_kernel,
             points: GpuBuffer::zeroed(ctx, 3 * cap)?,
@@ -159,6 +172,7 @@ impl RewardKernel {
         let n_frames = batch.candidates * batch.frames;
         ensure_len(ctx, &mut self.points, 3 * n_points)?;
         ensure_len(ctx, &mut self.point_out, n_points)?;
+        ensure_len(ctx, &mut self.point_sample, n_points)?;
         ensure_len(ctx, &mut self.contact, batch.markers)?;
         ensure_len(ctx, &mut self.frame_out, n_frames)?;
         ensure_len(ctx, &mut self.frame_grad, n_frames)?;
@@ -185,13 +199,21 @@ impl RewardKernel {
             self.frame_out.binding(),
             self.candidate_out.binding(),
             self.frame_grad.binding(),
+            self.point_sample.binding(),
         ];
-        let (fk, ck) = (&self.frames_kernel, &self.candidates_kernel);
-        let (s, nc) = (batch.frames as u32, batch.candidates as u32);
+        let (pk, fk, ck) = (
+            &self.points_kernel,
+            &self.frames_kernel,
+            &self.candidates_kernel,
+        );
+        let groups = |n: usize| (n as u32).div_ceil(WG);
+        let (gp, gf, gc) = (groups(n_points), groups(n_frames), groups(batch.candidates));
         let timing = ctx.submit(|rec| {
-            rec.dispatch(fk, &bindings, push, [s, nc, 1])?;
+            rec.dispatch(pk, &bindings, push, [gp, 1, 1])?;
             rec.barrier();
-            rec.dispatch(ck, &bindings, push, [nc, 1, 1])
+            rec.dispatch(fk, &bindings, push, [gf, 1, 1])?;
+            rec.barrier();
+            rec.dispatch(ck, &bindings, push, [gc, 1, 1])
         })?;
         copy_into(&mut out.point, &self.point_out.as_slice()[..n_points]);
         copy_into(&mut out.frames, &self.frame_out.as_slice()[..n_frames]);

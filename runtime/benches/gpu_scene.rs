@@ -1,0 +1,280 @@
+//! Scene on Vulkan compute vs the CPU reference: one reward evaluation (160 frames x 67
+//! markers x N candidates, penetration + contact with gradients), a full SDF bake of a real
+//! room, and the re-bake after one block update. Prints a table of medians and CPU / Vulkan
+//! ratios. The numbers guard the targets of issue 6 (reward evaluation <= 2 ms, one block
+//! re-bake <= 10 ms on the faster path).
+//!
+//! Run: `cargo bench -p dip-runtime --bench gpu_scene` (env `DIP_BENCH_VOXEL`, default 0.05 m;
+//! `DIP_BENCH_TAU`, default 0.1 m; `DIP_BENCH_ITERS`, default 200). Vulkan device: the first
+//! discrete/integrated GPU, else lavapipe (`DIP_VULKAN_DEVICE` filters by name).
+//! "vk wall" is the host time of a whole call (upload, submit, wait, read back); "vk gpu" is
+//! the device time between the first and last command (timestamp queries).
+
+use std::time::{Duration, Instant};
+
+use dip::scene::load::{Axes, load_path, shared_data_path};
+use dip::scene::mesh::{BlockUpdate, RawBlock, Scene};
+use dip::scene::sdf::{GridSpec, SdfGrid};
+use dip_runtime::gpu::reference::rewards_reference;
+use dip_runtime::gpu::{
+    GpuContext, RewardBatch, RewardConfig, RewardKernel, RewardOutput, VulkanScene,
+};
+use glam::{UVec3, Vec3};
+
+fn env_f32(name: &str, default: f32) -> f32 {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+fn ms(d: Duration) -> String {
+    format!("{:.3}", d.as_secs_f64() * 1e3)
+}
+
+struct Row {
+    what: String,
+    cpu: Duration,
+    vk_wall: Duration,
+    vk_gpu: Option<Duration>,
+}
+
+fn lcg(s: &mut u64) -> f32 {
+    *s = s
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*s >> 40) as f32) / ((1u64 << 24) as f32)
+}
+
+fn load_scene(rel: &str, axes: Axes) -> Option<(Scene, Vec<RawBlock>)> {
+    let path = shared_data_path(rel)?;
+    let blocks = load_path(&path, axes).ok()?;
+    let (scene, errors) = Scene::from_blocks(blocks.clone());
+    if !errors.is_empty() {
+        eprintln!("{rel}: {} blocks rejected", errors.len());
+    }
+    Some((scene, blocks))
+}
+
+fn bake_rows(
+    name: &str,
+    scene: &Scene,
+    blocks: &[RawBlock],
+    voxel: f32,
+    tau: f32,
+    rows: &mut Vec<Row>,
+) -> Option<SdfGrid> {
+    let aabb = scene.aabb()?;
+    let spec = GridSpec::around(aabb, voxel, tau);
+    eprintln!(
+        "{name}: {} blocks, {} triangles, grid {:?} = {} nodes at {voxel} m, tau {tau} m",
+        scene.block_count(),
+        scene.triangle_count(),
+        spec.dims.to_array(),
+        spec.len()
+    );
+    let t = Instant::now();
+    let cpu_grid = SdfGrid::bake(scene, spec, tau);
+    let cpu_full = t.elapsed();
+    let ctx = GpuContext::new().ok()?;
+    let mut vk = VulkanScene::new(ctx, &cpu_grid).ok()?;
+    let mut mirror = cpu_grid.clone();
+    // Warm-up (first dispatch compiles the shader on lavapipe), then timed.
+    vk.bake_nodes(scene, &mut mirror, UVec3::ZERO, spec.dims)
+        .ok()?;
+    let t = Instant::now();
+    let stats = vk
+        .bake_nodes(scene, &mut mirror, UVec3::ZERO, spec.dims)
+        .ok()?;
+    let vk_full = t.elapsed();
+    let differ = mirror
+        .values
+        .iter()
+        .zip(&cpu_grid.values)
+        .filter(|(a, b)| (*a - *b).abs() > 1e-5)
+        .count();
+    eprintln!(
+        "{name}: full bake {} bricks, {} pairs, binning {} ms; {differ} of {} nodes differ from the CPU bake (pseudo-normal ties)",
+        stats.bricks,
+        stats.pairs,
+        ms(stats.binning),
+        spec.len()
+    );
+    rows.push(Row {
+        what: format!("{name}: full bake"),
+        cpu: cpu_full,
+        vk_wall: vk_full,
+        vk_gpu: stats.submit.gpu,
+    });
+
+    // Re-bake after one block update: the largest block re-sent unchanged (as a headset does).
+    let Some(big) = blocks.iter().max_by_key(|b| b.indices.len()).cloned() else {
+        eprintln!("{name}: no block to update");
+        return Some(cpu_grid);
+    };
+    let mut sc = scene.clone();
+    let (mut cpu_t, mut vk_t, mut vk_g) = (Vec::new(), Vec::new(), Vec::new());
+    let mut cpu_copy = cpu_grid.clone();
+    let mut nodes = 0;
+    for _ in 0..5 {
+        let ch = match sc.apply(BlockUpdate::Update(big.clone())) {
+            Ok(ch) => ch,
+            Err(e) => {
+                eprintln!("{name}: block update failed: {e}");
+                return Some(cpu_grid);
+            }
+        };
+        let t = Instant::now();
+        nodes = cpu_copy.rebake(&sc, &ch);
+        cpu_t.push(t.elapsed());
+        let (lo, hi) = mirror.affected_range(&ch);
+        let t = Instant::now();
+        let st = vk.bake_nodes(&sc, &mut mirror, lo, hi).map_err(fail).ok()?;
+        vk_t.push(t.elapsed());
+        if let Some(g) = st.submit.gpu {
+            vk_g.push(g);
+        }
+    }
+    eprintln!("{name}: block {} update re-bakes {nodes} nodes", big.id);
+    rows.push(Row {
+        what: format!("{name}: re-bake 1 block"),
+        cpu: median(cpu_t),
+        vk_wall: median(vk_t),
+        vk_gpu: (!vk_g.is_empty()).then(|| median(vk_g)),
+    });
+    Some(cpu_grid)
+}
+
+fn main() {
+    let voxel = env_f32("DIP_BENCH_VOXEL", 0.05);
+    let tau = env_f32("DIP_BENCH_TAU", 0.1);
+    let iters = env_f32("DIP_BENCH_ITERS", 200.0) as usize;
+    let ctx = match GpuContext::new() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("no Vulkan device ({e}): nothing to compare");
+            return;
+        }
+    };
+    eprintln!("device: {} ({:?})", ctx.info().name, ctx.info().kind);
+    drop(ctx);
+    let mut rows = Vec::new();
+
+    let hololens = load_scene(
+        "scenes/mrtk_hololens_office/ExampleSpatialMesh.room",
+        Axes::UNITY,
+    );
+    let mut grid = None;
+    if let Some((scene, blocks)) = &hololens {
+        grid = bake_rows("hololens office", scene, blocks, voxel, tau, &mut rows);
+    } else {
+        eprintln!("hololens scan not found under ../shared/data");
+    }
+    if let Some((scene, blocks)) = load_scene(
+        "scenes/iclnuim/icl_livingroom_kt2_planeopt.obj",
+        Axes::NEG_Y_UP,
+    ) {
+        bake_rows("icl living room", &scene, &blocks, voxel, tau, &mut rows);
+    }
+
+    // Rewards on the HoloLens grid (or a box if the data is missing).
+    let grid = grid.unwrap_or_else(|| {
+        let spec = GridSpec {
+            origin: Vec3::ZERO,
+            voxel_size: voxel,
+            dims: UVec3::splat(64),
+        };
+        SdfGrid {
+            spec,
+            tau,
+            values: (0..spec.len())
+                .map(|i| (i % 7) as f32 * 0.01 - 0.03)
+                .collect(),
+        }
+    });
+    let b = grid.spec.bounds();
+    let mut ctx = GpuContext::new().expect("device");
+    let gpu_grid = dip_runtime::gpu::GpuGrid::from_values(&ctx, (&grid.spec).into(), &grid.values)
+        .expect("grid");
+    let cfg = RewardConfig::default();
+    let contact: Vec<bool> = (0..67).map(|m| m % 6 == 1).collect();
+    for n in [1usize, 8] {
+        let (s, m) = (160usize, 67usize);
+        let mut st = 1u64;
+        let points: Vec<[f32; 3]> = (0..n * s * m)
+            .map(|_| {
+                let u = Vec3::new(lcg(&mut st), lcg(&mut st), lcg(&mut st));
+                (b.min + (b.max - b.min) * u).to_array()
+            })
+            .collect();
+        let batch = RewardBatch {
+            points: &points,
+            candidates: n,
+            frames: s,
+            markers: m,
+            contact: &contact,
+        };
+        let mut out = RewardOutput::default();
+        let mut kernel = RewardKernel::new(&ctx, points.len()).expect("kernel");
+        kernel
+            .evaluate(&mut ctx, &gpu_grid, &batch, &cfg, &mut out)
+            .expect("warm-up");
+        let (mut wall, mut gpu) = (Vec::with_capacity(iters), Vec::with_capacity(iters));
+        for _ in 0..iters {
+            let t = Instant::now();
+            let timing = kernel
+                .evaluate(&mut ctx, &gpu_grid, &batch, &cfg, &mut out)
+                .expect("evaluate");
+            wall.push(t.elapsed());
+            if let Some(g) = timing.gpu {
+                gpu.push(g);
+            }
+        }
+        let mut cpu = Vec::with_capacity(iters);
+        let mut cpu_out = RewardOutput::default();
+        for _ in 0..iters {
+            let t = Instant::now();
+            rewards_reference(
+                |p| {
+                    let (d, g) = grid.sample_grad(Vec3::from(p));
+                    [d, g.x, g.y, g.z]
+                },
+                &batch,
+                &cfg,
+                &mut cpu_out,
+            );
+            cpu.push(t.elapsed());
+        }
+        let worst = out
+            .point
+            .iter()
+            .zip(&cpu_out.point)
+            .map(|(a, c)| (0..4).map(|k| (a[k] - c[k]).abs()).fold(0.0f32, f32::max))
+            .fold(0.0f32, f32::max);
+        eprintln!("rewards N={n}: worst per-point difference GPU vs CPU {worst:e}");
+        rows.push(Row {
+            what: format!("rewards 160x67 N={n}"),
+            cpu: median(cpu),
+            vk_wall: median(wall),
+            vk_gpu: (!gpu.is_empty()).then(|| median(gpu)),
+        });
+    }
+
+    println!("| what | CPU ms | Vulkan wall ms | Vulkan gpu ms | CPU / Vulkan wall |");
+    println!("|---|---:|---:|---:|---:|");
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {} | {:.2} |",
+            r.what,
+            ms(r.cpu),
+            ms(r.vk_wall),
+            r.vk_gpu.map(ms).unwrap_or_else(|| "-".into()),
+            r.cpu.as_secs_f64() / r.vk_wall.as_secs_f64()
+        );
+    }
+}
