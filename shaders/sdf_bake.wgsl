@@ -15,6 +15,7 @@
 var<immediate> params: GridParams;
 
 const BRICK: u32 = 4u;
+const NONE: u32 = 0xffffffffu;
 
 struct Closest {
     q: vec3<f32>,
@@ -78,19 +79,27 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     // As the CPU query (Scene::closest_point with max_dist = tau): squared distances,
     // candidates with d^2 <= tau^2, first strictly smaller d^2 wins.
     var best_d2 = tau * tau;
-    var found = false;
-    var sign = 1.0;
+    var best_t = NONE;
+    var best_f = 0u;
+    var best_q = vec3<f32>(0.0);
     let end = brick_offsets[brick + 1u];
     for (var k = brick_offsets[brick]; k < end; k++) {
-        let t = tris[brick_tris[k]];
-        let c = closest_point_on_triangle(p, t.v[0].xyz, t.v[1].xyz, t.v[2].xyz);
+        let j = brick_tris[k];
+        // Load only the vertices here (not the whole 160-byte record).
+        let c = closest_point_on_triangle(p, tris[j].v[0].xyz, tris[j].v[1].xyz, tris[j].v[2].xyz);
         let d = p - c.q;
         let d2 = dot(d, d);
-        if d2 < best_d2 || (!found && d2 <= best_d2) {
+        if d2 < best_d2 || (best_t == NONE && d2 <= best_d2) {
             best_d2 = d2;
-            found = true;
-            sign = select(1.0, -1.0, dot(d, t.n[c.feature].xyz) < 0.0);
+            best_t = j;
+            best_f = c.feature;
+            best_q = c.q;
         }
+    }
+    let found = best_t != NONE;
+    var sign = 1.0;
+    if found {
+        sign = select(1.0, -1.0, dot(p - best_q, tris[best_t].n[best_f].xyz) < 0.0);
     }
     var value = tau;
     if found {

@@ -82,14 +82,17 @@ fn bake_rows(
     let cpu_grid = SdfGrid::bake(scene, spec, tau);
     let cpu_full = t.elapsed();
     let ctx = GpuContext::new().ok()?;
-    let mut vk = VulkanScene::new(ctx, &cpu_grid).ok()?;
+    let fail = |e: dip_runtime::gpu::GpuError| eprintln!("{name}: Vulkan bake failed: {e}");
+    let mut vk = VulkanScene::new(ctx, &cpu_grid).map_err(fail).ok()?;
     let mut mirror = cpu_grid.clone();
     // Warm-up (first dispatch compiles the shader on lavapipe), then timed.
     vk.bake_nodes(scene, &mut mirror, UVec3::ZERO, spec.dims)
+        .map_err(fail)
         .ok()?;
     let t = Instant::now();
     let stats = vk
         .bake_nodes(scene, &mut mirror, UVec3::ZERO, spec.dims)
+        .map_err(fail)
         .ok()?;
     let vk_full = t.elapsed();
     let differ = mirror
