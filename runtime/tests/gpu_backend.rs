@@ -1,5 +1,6 @@
 //! The Vulkan and CPU scene backends give the same grid, re-bakes and rewards. Without a
 //! Vulkan device each test prints "skipped: no Vulkan device" and passes.
+#![allow(clippy::unwrap_used)] // tests: a failed setup should panic with its error
 
 use dip::reward::field::SceneField;
 use dip::scene::mesh::{Aabb3, BlockUpdate, RawBlock, Scene};

@@ -1,5 +1,6 @@
 //! GPU kernels against their CPU references, on whatever Vulkan device exists (lavapipe on
 //! CI). Without a Vulkan device each test prints "skipped: no Vulkan device" and passes.
+#![allow(clippy::unwrap_used)] // tests: a failed setup should panic with its error
 
 use dip::scene::closest::build_records;
 use dip_runtime::gpu::reference::{

@@ -1,5 +1,6 @@
 //! The build script's shader compiler: real kernels compile; malformed WGSL fails with the
 //! file name and line (kernel or shared header) and naga's message.
+#![allow(clippy::unwrap_used)] // tests: an unexpected Ok should panic
 
 #[path = "../build.rs"]
 mod build;

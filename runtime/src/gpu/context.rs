@@ -195,7 +195,8 @@ impl GpuContext {
         }
     }
 
-    #[allow(clippy::type_complexity)]
+    /// On error, hands back the instance (when it still needs destroying) with the error.
+    #[allow(clippy::type_complexity, clippy::result_large_err)]
     fn pick_and_open(
         entry: ash::Entry,
         instance: ash::Instance,
