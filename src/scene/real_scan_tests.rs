@@ -120,7 +120,7 @@ fn hololens_sign_above_and_below_the_floor() {
         "hololens sign over {n} walkable cells: 0.5 m above floor positive {fa:.4}, 5 cm below negative {fb:.4}"
     );
     assert!(n > 500);
-    // Measured 0.9587 / 0.9486: the misses are points under one-sided desk tops (above) and
+    // Measured 0.968 / 0.949: the misses are points under one-sided desk tops (above) and
     // patches of down-facing scan noise at floor level (below); see the report.
     assert!(fa > 0.94, "{fa}");
     assert!(fb > 0.93, "{fb}");
@@ -176,48 +176,8 @@ fn hololens_sign_flips_away_from_surfaces_are_rare() {
         neg as f64 / spec.len() as f64,
         in_band_flips as f64 / pairs as f64
     );
-    // Measured 0.0217 (see the report); most flips pair a -band node under a one-sided
+    // Measured 0.0216 (see the report); most flips pair a -band node under a one-sided
     // sheet (desk tops scanned from above only) with a +tau node beyond the band.
     assert!(frac < 0.03, "{frac}");
     assert!((in_band_flips as f64 / pairs as f64) < 0.01);
-}
-
-#[test]
-#[ignore]
-fn diag_sign_failures() {
-    let s = hololens().expect("data");
-    let f = estimate_floor(&s, &FloorParams::default()).expect("floor");
-    let mut hist = std::collections::HashMap::new();
-    let mut shown = 0;
-    for j in 0..f.dims.y {
-        for i in 0..f.dims.x {
-            let xy = f.origin + f.cell * (Vec2::new(i as f32, j as f32) + 0.5);
-            if f.cell_at(xy) != Cell::Walkable {
-                continue;
-            }
-            for (dz, want_pos) in [(0.5f32, true), (-0.05, false)] {
-                let p = xy.extend(f.height + dz);
-                let Some(h) = s.closest_point(p, 0.3) else {
-                    continue;
-                };
-                let pos = h.sign(p) > 0.0;
-                if pos != want_pos {
-                    *hist.entry((dz > 0.0, h.feature)).or_insert(0) += 1;
-                    if shown < 12 {
-                        shown += 1;
-                        eprintln!(
-                            "dz {dz} p {p} d {:.3} feat {} q {} face n {} pn {} blk {}",
-                            h.distance,
-                            h.feature,
-                            h.point,
-                            h.record.normal(0),
-                            h.record.normal(h.feature),
-                            h.triangle.block
-                        );
-                    }
-                }
-            }
-        }
-    }
-    eprintln!("{hist:?}");
 }
