@@ -77,7 +77,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     let p = params.origin_h.xyz + vec3<f32>(node) * params.origin_h.w;
     let tau = params.band.x;
     // As the CPU query (Scene::closest_point with max_dist = tau): squared distances,
-    // candidates with d^2 <= tau^2, first strictly smaller d^2 wins.
+    // candidates with d^2 <= tau^2, first strictly smaller d^2 wins. Lists keep the input
+    // order, so records in (block, index) order (Scene::records_near) reproduce the CPU tie
+    // rule, the lexicographic min of (d^2, TriangleId).
     var best_d2 = tau * tau;
     var best_t = NONE;
     var best_f = 0u;

@@ -105,6 +105,8 @@ impl SdfBaker {
     ///
     /// Only triangles within `tau` of the region matter; passing every triangle of the room
     /// is correct, passing a pre-filtered list (e.g. from a BVH query) is faster to bin.
+    /// Equidistant triangles resolve to the earliest in `triangles`: pass them in (block,
+    /// index) order, as `Scene::records_near` does, to get the CPU bake's tie rule.
     ///
     /// # Errors
     /// A region outside the grid, a non-positive band, too many bricks for one dispatch, or a
