@@ -5,12 +5,15 @@
 // src/scene/closest.rs), its distance, and the sign of dot(p - q, n[feature]) with the
 // angle-weighted pseudo-normal of the closest feature. Nodes with no triangle within the
 // band get +band; others get sign * min(distance, band) (src/scene/sdf.rs).
+// A per-triangle AABB test skips candidates already farther than the best (a lower bound).
 
 @group(0) @binding(0) var<storage, read_write> grid: array<f32>;
 @group(0) @binding(1) var<storage, read> tris: array<TriangleRecord>;
 // CSR lists per brick: brick b's triangles are brick_tris[brick_offsets[b] .. brick_offsets[b + 1]].
 @group(0) @binding(2) var<storage, read> brick_offsets: array<u32>;
 @group(0) @binding(3) var<storage, read> brick_tris: array<u32>;
+// Per triangle: its AABB as (min, max) pairs, index-aligned with tris (a cheap reject test).
+@group(0) @binding(4) var<storage, read> tri_boxes: array<vec4<f32>>;
 
 var<immediate> params: GridParams;
 
@@ -87,6 +90,12 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid
     let end = brick_offsets[brick + 1u];
     for (var k = brick_offsets[brick]; k < end; k++) {
         let j = brick_tris[k];
+        // Reject when the triangle's box is already farther than the best so far (exact:
+        // the box distance is a lower bound of the triangle distance).
+        let e = max(max(tri_boxes[2u * j].xyz - p, p - tri_boxes[2u * j + 1u].xyz), vec3<f32>(0.0));
+        if dot(e, e) > best_d2 {
+            continue;
+        }
         // Load only the vertices here (not the whole 160-byte record).
         let c = closest_point_on_triangle(p, tris[j].v[0].xyz, tris[j].v[1].xyz, tris[j].v[2].xyz);
         let d = p - c.q;

@@ -102,7 +102,7 @@ fn bake_rows(
         .filter(|(a, b)| (*a - *b).abs() > 1e-5)
         .count();
     eprintln!(
-        "{name}: full bake {} bricks, {} pairs, binning {} ms; {differ} of {} nodes differ from the CPU bake (pseudo-normal ties)",
+        "{name}: full bake {} bricks, {} pairs, binning {} ms; {differ} of {} nodes differ from the CPU bake (same tie rule: expect 0)",
         stats.bricks,
         stats.pairs,
         ms(stats.binning),

@@ -69,6 +69,8 @@ pub struct SdfBaker {
     tris: GpuBuffer<TriangleRecord>,
     offsets: GpuBuffer<u32>,
     lists: GpuBuffer<u32>,
+    boxes: GpuBuffer<[f32; 4]>,
+    host_boxes: Vec<[f32; 4]>,
     counts: Vec<u32>,
     host_offsets: Vec<u32>,
     host_lists: Vec<u32>,
@@ -86,7 +88,7 @@ impl SdfBaker {
             "sdf_bake",
             shaders::SDF_BAKE,
             "main",
-            4,
+            5,
             std::mem::size_of::<GridParams>() as u32,
         )?;
         Ok(Self {
@@ -94,6 +96,8 @@ impl SdfBaker {
             tris: GpuBuffer::zeroed(ctx, 1)?,
             offsets: GpuBuffer::zeroed(ctx, 2)?,
             lists: GpuBuffer::zeroed(ctx, 1)?,
+            boxes: GpuBuffer::zeroed(ctx, 2)?,
+            host_boxes: Vec::new(),
             counts: Vec::new(),
             host_offsets: Vec::new(),
             host_lists: Vec::new(),
@@ -150,6 +154,19 @@ impl SdfBaker {
         self.tris.write(triangles)?;
         self.offsets.write(&self.host_offsets)?;
         self.lists.write(&self.host_lists)?;
+        self.host_boxes.clear();
+        for t in triangles {
+            let mut lo = [0.0f32; 4];
+            let mut hi = [0.0f32; 4];
+            for k in 0..3 {
+                lo[k] = t.v[0][k].min(t.v[1][k]).min(t.v[2][k]);
+                hi[k] = t.v[0][k].max(t.v[1][k]).max(t.v[2][k]);
+            }
+            self.host_boxes.push(lo);
+            self.host_boxes.push(hi);
+        }
+        ensure_len(ctx, &mut self.boxes, self.host_boxes.len().max(2))?;
+        self.boxes.write(&self.host_boxes)?;
         let params = GridParams {
             origin_h: desc.origin_h(),
             dims_count: [desc.dims[0], desc.dims[1], desc.dims[2], count],
@@ -162,6 +179,7 @@ impl SdfBaker {
             self.tris.binding(),
             self.offsets.binding(),
             self.lists.binding(),
+            self.boxes.binding(),
         ];
         let kernel = &self.kernel;
         let submit =
