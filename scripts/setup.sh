@@ -5,7 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(pkg-config libvulkan1 mesa-vulkan-drivers vulkan-tools)
+# sweethome3d-furniture: CC0 furniture models (oracle SDF test on a real closed mesh; furnishing rooms).
+APT_PACKAGES=(pkg-config libvulkan1 mesa-vulkan-drivers vulkan-tools sweethome3d-furniture)
 need_apt=()
 for pkg in "${APT_PACKAGES[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")

@@ -7,6 +7,7 @@
 pub mod gltf;
 pub mod preview;
 pub mod plot;
+pub mod gpu;
 pub mod render;
 pub mod profile;
 pub mod stream;
