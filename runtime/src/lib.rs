@@ -4,4 +4,5 @@
 //! `dip` command line. The meaning lives in the `dip` crate; this crate only runs it.
 #![deny(missing_docs)]
 
+pub mod infer;
 pub mod render;

@@ -1,0 +1,183 @@
+//! Inference: the motion prior's ONNX graphs run by tract.
+//!
+//! [`TractDenoiser`] loads a forward graph and a forward+VJP graph once (exported by
+//! `training/dip_train/export.py`), fixes their input facts to one batch size, optimizes them,
+//! and keeps a runnable plan and a per-instance state for each. Use one instance per thread.
+//!
+//! Per call it copies the caller's slices into tract input tensors (tract takes its inputs by
+//! value, so these are allocated per call) and copies the outputs into the caller's buffers;
+//! tract also allocates its intermediate tensors per run.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use dip::diffusion::denoiser::{
+    Denoiser, DenoiserError, DenoiserInput, DenoiserShape, check_motion_buffer,
+};
+use tract_onnx::prelude::*;
+
+/// Why a graph could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum InferError {
+    /// The ONNX file could not be read or parsed, or tract rejected it.
+    #[error("{path}: cannot load ONNX graph: {msg}")]
+    Load {
+        /// The graph file.
+        path: PathBuf,
+        /// tract's message.
+        msg: String,
+    },
+    /// The graph's inputs or outputs do not match the expected shape.
+    #[error("{path}: {msg}")]
+    Interface {
+        /// The graph file.
+        path: PathBuf,
+        /// What differs.
+        msg: String,
+    },
+}
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// One optimized graph and its run state.
+struct Graph {
+    state: TypedSimpleState,
+    n_inputs: usize,
+}
+
+impl std::fmt::Debug for Graph {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Graph").field("n_inputs", &self.n_inputs).finish()
+    }
+}
+
+fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, InferError> {
+    let load = |msg: String| InferError::Load { path: path.to_path_buf(), msg };
+    let (b, f, p, j) = (s.batch, s.frames, s.pose_dim, s.joints);
+    let mut facts: Vec<InferenceFact> = vec![
+        f32::fact([b, f, p]).into(),
+        i32::fact([b]).into(),
+        i32::fact([b]).into(),
+        f32::fact([b, f, j, 3]).into(),
+        f32::fact([b, f, j]).into(),
+    ];
+    if with_v {
+        facts.push(f32::fact([b, f, p]).into());
+    }
+    let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| load(format!("{e:#}")))?;
+    let n_in = model.inputs.len();
+    if n_in != facts.len() {
+        return Err(InferError::Interface {
+            path: path.to_path_buf(),
+            msg: format!("graph has {n_in} inputs, expected {}", facts.len()),
+        });
+    }
+    for (i, fact) in facts.into_iter().enumerate() {
+        model = model.with_input_fact(i, fact).map_err(|e| load(format!("input {i}: {e:#}")))?;
+    }
+    let typed = model.into_optimized().map_err(|e| load(format!("optimize: {e:#}")))?;
+    let want_out = if with_v { 2 } else { 1 };
+    if typed.outputs.len() != want_out {
+        return Err(InferError::Interface {
+            path: path.to_path_buf(),
+            msg: format!("graph has {} outputs, expected {want_out}", typed.outputs.len()),
+        });
+    }
+    for (i, o) in typed.outputs.iter().enumerate() {
+        let fact = typed.outlet_fact(*o).map_err(|e| load(format!("{e:#}")))?;
+        let shape: Option<Vec<usize>> = fact.shape.as_concrete().map(|c| c.to_vec());
+        if shape.as_deref() != Some(&[b, f, p][..]) || fact.datum_type != f32::datum_type() {
+            return Err(InferError::Interface {
+                path: path.to_path_buf(),
+                msg: format!("output {i} is {fact:?}, expected f32 [{b}, {f}, {p}]"),
+            });
+        }
+    }
+    let plan: Plan = typed.into_runnable().map_err(|e| load(format!("plan: {e:#}")))?;
+    let state = TypedSimpleState::new(&plan).map_err(|e| load(format!("state: {e:#}")))?;
+    Ok(Graph { state, n_inputs: n_in })
+}
+
+fn backend(e: impl std::fmt::Display) -> DenoiserError {
+    DenoiserError::Backend(e.to_string())
+}
+
+fn tensor<T: Datum + Copy>(shape: &[usize], data: &[T]) -> Result<TValue, DenoiserError> {
+    Ok(Tensor::from_shape(shape, data).map_err(backend)?.into_tvalue())
+}
+
+fn copy_out(v: &TValue, out: &mut [f32]) -> Result<(), DenoiserError> {
+    let plain = v.try_as_plain_ram().map_err(backend)?;
+    let src = plain.as_slice::<f32>().map_err(backend)?;
+    if src.len() != out.len() {
+        return Err(DenoiserError::Length { what: "graph output", expected: out.len(), got: src.len() });
+    }
+    out.copy_from_slice(src);
+    Ok(())
+}
+
+/// The motion prior through tract: forward and forward+VJP graphs at one fixed batch size.
+#[derive(Debug)]
+pub struct TractDenoiser {
+    shape: DenoiserShape,
+    fwd: Graph,
+    vjp: Graph,
+}
+
+impl TractDenoiser {
+    /// Load, fix input facts to `shape`, optimize and plan both graphs.
+    ///
+    /// # Errors
+    /// [`InferError`] naming the file when a graph cannot be read, optimized, or does not have
+    /// the expected inputs (x_t, t, action, hint, mask[, v]) and outputs (x0[, grad]).
+    pub fn load(fwd: &Path, vjp: &Path, shape: DenoiserShape) -> Result<Self, InferError> {
+        Ok(Self { shape, fwd: load_graph(fwd, &shape, false)?, vjp: load_graph(vjp, &shape, true)? })
+    }
+
+    fn inputs(&self, inp: &DenoiserInput<'_>) -> Result<TVec<TValue>, DenoiserError> {
+        let s = &self.shape;
+        let (b, f, p, j) = (s.batch, s.frames, s.pose_dim, s.joints);
+        Ok(tvec![
+            tensor(&[b, f, p], inp.x_t)?,
+            tensor(&[b], inp.t)?,
+            tensor(&[b], inp.action)?,
+            tensor(&[b, f, j, 3], inp.hint)?,
+            tensor(&[b, f, j], inp.mask)?,
+        ])
+    }
+}
+
+impl Denoiser for TractDenoiser {
+    fn shape(&self) -> DenoiserShape {
+        self.shape
+    }
+
+    fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        input.check(&self.shape)?;
+        check_motion_buffer("out", out, &self.shape)?;
+        let ins = self.inputs(input)?;
+        debug_assert_eq!(ins.len(), self.fwd.n_inputs);
+        let outs = self.fwd.state.run(ins).map_err(|e| backend(format!("{e:#}")))?;
+        copy_out(&outs[0], out)
+    }
+
+    fn x0_vjp(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        out_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        input.check(&self.shape)?;
+        check_motion_buffer("v", v, &self.shape)?;
+        check_motion_buffer("out_x0", out_x0, &self.shape)?;
+        check_motion_buffer("out_grad", out_grad, &self.shape)?;
+        let s = &self.shape;
+        let mut ins = self.inputs(input)?;
+        ins.push(tensor(&[s.batch, s.frames, s.pose_dim], v)?);
+        debug_assert_eq!(ins.len(), self.vjp.n_inputs);
+        let outs = self.vjp.state.run(ins).map_err(|e| backend(format!("{e:#}")))?;
+        copy_out(&outs[0], out_x0)?;
+        copy_out(&outs[1], out_grad)
+    }
+}

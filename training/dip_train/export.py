@@ -1,0 +1,178 @@
+"""Export a denoiser to ONNX: a forward graph and a forward+VJP graph per fixed batch size.
+
+Recipe from ../shared/design/PROBES.md: jax2onnx (0.17), opset 18, parameters closed over (they
+become initializers), integer inputs as int32, one graph per fixed batch size.
+
+Graphs (all float32 unless noted; B fixed per file):
+- ``<name>_fwd_b<B>.onnx``: inputs x_t [B,160,69], t [B] int32, action [B] int32,
+  hint [B,160,22,3], mask [B,160,22]; output x0 [B,160,69].
+- ``<name>_vjp_b<B>.onnx``: the same inputs plus v [B,160,69]; outputs x0 [B,160,69] and
+  grad [B,160,69] = J^T v with J = d x0 / d x_t (jax.vjp).
+
+``check_ops`` rejects any node outside the default ONNX domain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import onnx
+
+from .model import ModelConfig, apply
+
+INPUT_NAMES = ["x_t", "t", "action", "hint", "mask"]
+OPSET = 18
+
+
+def forward_fn(params, cfg: ModelConfig):
+    """(x_t, t, action, hint, mask) -> x0_hat with params closed over."""
+
+    def f(x_t, t, action, hint, mask):
+        return apply(params, cfg, x_t, t, action, hint, mask, use_control=True)
+
+    return f
+
+
+def vjp_fn(params, cfg: ModelConfig):
+    """(x_t, t, action, hint, mask, v) -> (x0_hat, J^T v) through jax.vjp in x_t."""
+    f = forward_fn(params, cfg)
+
+    def fv(x_t, t, action, hint, mask, v):
+        y, pull = jax.vjp(lambda x: f(x, t, action, hint, mask), x_t)
+        (g,) = pull(v)
+        return y, g
+
+    return fv
+
+
+def input_specs(cfg: ModelConfig, batch: int, with_v: bool):
+    """jax.ShapeDtypeStruct list for the graph inputs."""
+    F, J, P = cfg.frames, cfg.joints, cfg.pose_dim
+    s = [
+        jax.ShapeDtypeStruct((batch, F, P), jnp.float32),
+        jax.ShapeDtypeStruct((batch,), jnp.int32),
+        jax.ShapeDtypeStruct((batch,), jnp.int32),
+        jax.ShapeDtypeStruct((batch, F, J, 3), jnp.float32),
+        jax.ShapeDtypeStruct((batch, F, J), jnp.float32),
+    ]
+    if with_v:
+        s.append(jax.ShapeDtypeStruct((batch, F, P), jnp.float32))
+    return s
+
+
+def check_ops(model: onnx.ModelProto, path: str = "<model>") -> list[str]:
+    """Sorted op types; raises ValueError on a non-standard domain."""
+    ops = set()
+    for n in model.graph.node:
+        if n.domain not in ("", "ai.onnx"):
+            raise ValueError(f"{path}: node {n.name} op {n.op_type} in domain '{n.domain}'")
+        ops.add(n.op_type)
+    for o in model.opset_import:
+        if o.domain in ("", "ai.onnx") and o.version < OPSET:
+            raise ValueError(f"{path}: opset {o.version} < {OPSET}")
+    return sorted(ops)
+
+
+def _strip_value_info(m: onnx.ModelProto) -> None:
+    # Intermediate value_info only helps shape inference, which tract does itself.
+    del m.graph.value_info[:]
+
+
+def shrink_broadcast_initializers(m: onnx.ModelProto, min_elems: int = 256) -> int:
+    """Replace initializers that are broadcasts (constant along some axes) by Expand nodes.
+
+    jax2onnx constant-folds the broadcasts of weights that the VJP keeps as residuals (e.g.
+    LayerNorm gains broadcast to [B, tokens, d]); at batch 8 they triple the file. Each such
+    initializer is stored with those axes reduced to size 1 and re-expanded by a standard
+    ``Expand`` node, which is exact. Returns the number of initializers rewritten.
+    """
+    from onnx import helper, numpy_helper
+
+    new_inits, new_nodes, count = [], [], 0
+    for init in list(m.graph.initializer):
+        a = numpy_helper.to_array(init)
+        if a.size < min_elems or a.ndim < 2:
+            new_inits.append(init)
+            continue
+        small = a
+        for ax in range(a.ndim):
+            if small.shape[ax] > 1:
+                first = np.take(small, [0], axis=ax)
+                if np.array_equal(small, np.broadcast_to(first, small.shape)):
+                    small = first
+        if small.size == a.size:
+            new_inits.append(init)
+            continue
+        count += 1
+        sname, shp = init.name + "__small", init.name + "__shape"
+        new_inits.append(numpy_helper.from_array(np.ascontiguousarray(small), sname))
+        new_inits.append(numpy_helper.from_array(np.array(a.shape, np.int64), shp))
+        new_nodes.append(helper.make_node("Expand", [sname, shp], [init.name],
+                                          name=init.name + "__expand"))
+    if count:
+        del m.graph.initializer[:]
+        m.graph.initializer.extend(new_inits)
+        nodes = new_nodes + list(m.graph.node)
+        del m.graph.node[:]
+        m.graph.node.extend(nodes)
+    return count
+
+
+def export_graph(fn, specs, names_in, names_out, path: str) -> dict:
+    """Convert one function and write it; returns {'path', 'bytes', 'ops', 'nodes'}."""
+    from jax2onnx import to_onnx
+
+    m = to_onnx(fn, specs, opset=OPSET, input_names=names_in, output_names=names_out,
+                model_name=os.path.splitext(os.path.basename(path))[0])
+    _strip_value_info(m)
+    shrink_broadcast_initializers(m)
+    ops = check_ops(m, path)
+    onnx.checker.check_model(m)
+    onnx.save(m, path)
+    return {"path": path, "bytes": os.path.getsize(path), "ops": ops, "nodes": len(m.graph.node)}
+
+
+def export_model(params, cfg: ModelConfig, out_dir: str, name: str, batches=(1, 8)) -> list:
+    """Write forward and VJP graphs for each batch size; returns their descriptions."""
+    os.makedirs(out_dir, exist_ok=True)
+    res = []
+    for b in batches:
+        res.append(export_graph(forward_fn(params, cfg), input_specs(cfg, b, False),
+                                INPUT_NAMES, ["x0"],
+                                os.path.join(out_dir, f"{name}_fwd_b{b}.onnx")))
+        res.append(export_graph(vjp_fn(params, cfg), input_specs(cfg, b, True),
+                                INPUT_NAMES + ["v"], ["x0", "grad"],
+                                os.path.join(out_dir, f"{name}_vjp_b{b}.onnx")))
+    return res
+
+
+def main(argv=None) -> None:
+    """CLI: export a trained checkpoint (its run dir's config.json gives the model)."""
+    from .train import load_params
+
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ckpt", required=True)
+    ap.add_argument("--config", help="config.json of the run (default: next to --ckpt)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--name", default="student")
+    ap.add_argument("--batches", default="1,8")
+    a = ap.parse_args(argv)
+    cpath = a.config or os.path.join(os.path.dirname(a.ckpt), "config.json")
+    with open(cpath) as f:
+        cfg = ModelConfig.from_dict(json.load(f)["model"])
+    params = load_params(a.ckpt, cfg)
+    res = export_model(params, cfg, a.out, a.name, [int(x) for x in a.batches.split(",")])
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
+
+
+__all__ = ["export_model", "forward_fn", "vjp_fn", "check_ops", "input_specs", "np"]

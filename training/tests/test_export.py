@@ -1,0 +1,66 @@
+"""Export of a tiny model: standard ops only, opset 18, runs in onnxruntime and matches JAX."""
+
+import jax
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+
+from dip_train import export
+from dip_train.golden import random_inputs, tiny_params
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    cfg, p = tiny_params(seed=7)
+    out = tmp_path_factory.mktemp("onnx")
+    res = export.export_model(p, cfg, str(out), "t", batches=(2,))
+    return cfg, p, {r["path"].rsplit("_", 2)[-2]: r for r in res}
+
+
+def _rel(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def test_exported_graphs_use_only_standard_ops_at_opset_18(exported):
+    _, _, res = exported
+    for r in res.values():
+        m = onnx.load(r["path"])
+        assert all(n.domain in ("", "ai.onnx") for n in m.graph.node)
+        assert max(o.version for o in m.opset_import if o.domain in ("", "ai.onnx")) >= 18
+        kinds = {i.name: i.type.tensor_type.elem_type for i in m.graph.input}
+        assert kinds["t"] == onnx.TensorProto.INT32 and kinds["action"] == onnx.TensorProto.INT32
+        assert len(m.graph.initializer) > 0  # weights are initializers, not inputs
+        assert [i.name for i in m.graph.input][:5] == export.INPUT_NAMES
+
+
+def test_onnxruntime_matches_jax_for_forward_and_vjp(exported):
+    cfg, p, res = exported
+    inp = random_inputs(np.random.default_rng(3), cfg, 2)
+    fwd = ort.InferenceSession(res["fwd"]["path"])
+    vjp = ort.InferenceSession(res["vjp"]["path"])
+    names = export.INPUT_NAMES
+    (y,) = fwd.run(None, {k: inp[k] for k in names})
+    y_ref = np.asarray(jax.jit(export.forward_fn(p, cfg))(*[inp[k] for k in names]))
+    assert _rel(y, y_ref) < 1e-4
+    y2, g = vjp.run(None, {k: inp[k] for k in names + ["v"]})
+    y2_ref, g_ref = jax.jit(export.vjp_fn(p, cfg))(*[inp[k] for k in names + ["v"]])
+    assert _rel(y2, np.asarray(y2_ref)) < 1e-4
+    assert _rel(g, np.asarray(g_ref)) < 1e-4
+
+
+def test_broadcast_initializers_are_stored_small_and_expanded_exactly():
+    from onnx import helper, numpy_helper
+
+    big = np.broadcast_to(np.arange(8, dtype=np.float32)[None, None, :], (4, 16, 8)).copy()
+    x = helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [4, 16, 8])
+    y = helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [4, 16, 8])
+    g = helper.make_graph([helper.make_node("Mul", ["x", "c"], ["y"])], "g", [x], [y],
+                          [numpy_helper.from_array(big, "c")])
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
+    assert export.shrink_broadcast_initializers(m) == 1
+    sizes = {i.name: int(np.prod(i.dims)) for i in m.graph.initializer}
+    assert sizes["c__small"] == 8
+    xin = np.random.default_rng(0).standard_normal((4, 16, 8)).astype(np.float32)
+    (out,) = ort.InferenceSession(m.SerializeToString()).run(None, {"x": xin})
+    np.testing.assert_array_equal(out, xin * big)
