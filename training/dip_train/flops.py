@@ -49,11 +49,13 @@ def graph_flops(path: str) -> int:
     import onnx
     from onnx import shape_inference
 
-    m = shape_inference.infer_shapes(onnx.load(path))
+    m = shape_inference.infer_shapes(onnx.load(path), data_prop=True)
     shapes = {}
     for vi in list(m.graph.value_info) + list(m.graph.input) + list(m.graph.output):
-        dims = [dd.dim_value for dd in vi.type.tensor_type.shape.dim]
-        shapes[vi.name] = dims
+        dims = [dd.dim_value if dd.HasField("dim_value") else None
+                for dd in vi.type.tensor_type.shape.dim]
+        if None not in dims:
+            shapes[vi.name] = dims
     for init in m.graph.initializer:
         shapes[init.name] = list(init.dims)
     total = 0
@@ -73,6 +75,8 @@ def graph_flops(path: str) -> int:
                 k = a[-1]
                 total += 2 * int(np.prod(out)) * k
         elif node.op_type == "Einsum":
+            if any(name not in shapes for name in node.input):
+                raise ValueError(f"{path}: no shape for inputs of {node.name}")
             eq = next(at.s.decode() for at in node.attribute if at.name == "equation")
             lhs = eq.split("->")[0].split(",")
             sizes = {}

@@ -4,9 +4,11 @@
 //! `training/dip_train/export.py`), fixes their input facts to one batch size, optimizes them,
 //! and keeps a runnable plan and a per-instance state for each. Use one instance per thread.
 //!
-//! Per call it copies the caller's slices into tract input tensors (tract takes its inputs by
-//! value, so these are allocated per call) and copies the outputs into the caller's buffers;
-//! tract also allocates its intermediate tensors per run.
+//! Input tensors are allocated once at load and reused: each call copies the caller's slices
+//! into them and hands tract shared references (tract's `reset_turn` drops its references after
+//! the run, so the next call writes in place; if one is still shared a new tensor is made).
+//! Outputs are copied into the caller's buffers. tract itself still allocates its
+//! intermediate and output tensors per run (measured by the runtime's benches, issue 5).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -39,10 +41,11 @@ pub enum InferError {
 
 type Plan = Arc<TypedRunnableModel>;
 
-/// One optimized graph and its run state.
+/// One optimized graph, its run state and its reusable input tensors.
 struct Graph {
     state: TypedSimpleState,
     n_inputs: usize,
+    inputs: Vec<Arc<Tensor>>,
 }
 
 impl std::fmt::Debug for Graph {
@@ -63,6 +66,11 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
     ];
     if with_v {
         facts.push(f32::fact([b, f, p]).into());
+    }
+    let mut shapes: Vec<Vec<usize>> =
+        vec![vec![b, f, p], vec![b], vec![b], vec![b, f, j, 3], vec![b, f, j]];
+    if with_v {
+        shapes.push(vec![b, f, p]);
     }
     let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| load(format!("{e:#}")))?;
     let n_in = model.inputs.len();
@@ -95,15 +103,53 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
     }
     let plan: Plan = typed.into_runnable().map_err(|e| load(format!("plan: {e:#}")))?;
     let state = TypedSimpleState::new(&plan).map_err(|e| load(format!("state: {e:#}")))?;
-    Ok(Graph { state, n_inputs: n_in })
+    let mut inputs = Vec::with_capacity(n_in);
+    for (i, shape) in shapes.iter().enumerate() {
+        let t = if i == 1 || i == 2 {
+            Tensor::zero::<i32>(shape)
+        } else {
+            Tensor::zero::<f32>(shape)
+        };
+        inputs.push(Arc::new(t.map_err(|e| load(format!("input buffer {i}: {e:#}")))?));
+    }
+    Ok(Graph { state, n_inputs: n_in, inputs })
 }
 
 fn backend(e: impl std::fmt::Display) -> DenoiserError {
     DenoiserError::Backend(e.to_string())
 }
 
-fn tensor<T: Datum + Copy>(shape: &[usize], data: &[T]) -> Result<TValue, DenoiserError> {
-    Ok(Tensor::from_shape(shape, data).map_err(backend)?.into_tvalue())
+/// Copy `data` into a reusable input tensor (in place when tract holds no reference to it).
+fn fill<T: Datum + Copy>(slot: &mut Arc<Tensor>, data: &[T]) -> Result<(), DenoiserError> {
+    if let Some(t) = Arc::get_mut(slot) {
+        let mut view = t.try_as_plain_ram_mut().map_err(backend)?;
+        let dst = view.as_slice_mut::<T>().map_err(backend)?;
+        if dst.len() != data.len() {
+            return Err(DenoiserError::Length { what: "graph input", expected: dst.len(), got: data.len() });
+        }
+        dst.copy_from_slice(data);
+        return Ok(());
+    }
+    let shape: Vec<usize> = slot.shape().to_vec();
+    *slot = Arc::new(Tensor::from_shape(&shape, data).map_err(backend)?);
+    Ok(())
+}
+
+impl Graph {
+    /// Fill the inputs and run; the outputs are tract's tensors.
+    fn run(&mut self, inp: &DenoiserInput<'_>, v: Option<&[f32]>) -> Result<TVec<TValue>, DenoiserError> {
+        fill(&mut self.inputs[0], inp.x_t)?;
+        fill(&mut self.inputs[1], inp.t)?;
+        fill(&mut self.inputs[2], inp.action)?;
+        fill(&mut self.inputs[3], inp.hint)?;
+        fill(&mut self.inputs[4], inp.mask)?;
+        if let Some(v) = v {
+            fill(&mut self.inputs[5], v)?;
+        }
+        let ins: TVec<TValue> = self.inputs.iter().map(|a| TValue::from_const(a.clone())).collect();
+        debug_assert_eq!(ins.len(), self.n_inputs);
+        self.state.run(ins).map_err(|e| backend(format!("{e:#}")))
+    }
 }
 
 fn copy_out(v: &TValue, out: &mut [f32]) -> Result<(), DenoiserError> {
@@ -133,18 +179,6 @@ impl TractDenoiser {
     pub fn load(fwd: &Path, vjp: &Path, shape: DenoiserShape) -> Result<Self, InferError> {
         Ok(Self { shape, fwd: load_graph(fwd, &shape, false)?, vjp: load_graph(vjp, &shape, true)? })
     }
-
-    fn inputs(&self, inp: &DenoiserInput<'_>) -> Result<TVec<TValue>, DenoiserError> {
-        let s = &self.shape;
-        let (b, f, p, j) = (s.batch, s.frames, s.pose_dim, s.joints);
-        Ok(tvec![
-            tensor(&[b, f, p], inp.x_t)?,
-            tensor(&[b], inp.t)?,
-            tensor(&[b], inp.action)?,
-            tensor(&[b, f, j, 3], inp.hint)?,
-            tensor(&[b, f, j], inp.mask)?,
-        ])
-    }
 }
 
 impl Denoiser for TractDenoiser {
@@ -155,9 +189,7 @@ impl Denoiser for TractDenoiser {
     fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
         input.check(&self.shape)?;
         check_motion_buffer("out", out, &self.shape)?;
-        let ins = self.inputs(input)?;
-        debug_assert_eq!(ins.len(), self.fwd.n_inputs);
-        let outs = self.fwd.state.run(ins).map_err(|e| backend(format!("{e:#}")))?;
+        let outs = self.fwd.run(input, None)?;
         copy_out(&outs[0], out)
     }
 
@@ -172,11 +204,7 @@ impl Denoiser for TractDenoiser {
         check_motion_buffer("v", v, &self.shape)?;
         check_motion_buffer("out_x0", out_x0, &self.shape)?;
         check_motion_buffer("out_grad", out_grad, &self.shape)?;
-        let s = &self.shape;
-        let mut ins = self.inputs(input)?;
-        ins.push(tensor(&[s.batch, s.frames, s.pose_dim], v)?);
-        debug_assert_eq!(ins.len(), self.vjp.n_inputs);
-        let outs = self.vjp.state.run(ins).map_err(|e| backend(format!("{e:#}")))?;
+        let outs = self.vjp.run(input, Some(v))?;
         copy_out(&outs[0], out_x0)?;
         copy_out(&outs[1], out_grad)
     }
