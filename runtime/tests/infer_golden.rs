@@ -19,31 +19,49 @@ fn manifest() -> Value {
 
 fn raw(m: &Value, name: &str) -> (Vec<u8>, Vec<usize>, String) {
     let t = &m["tensors"][name];
-    let file = t["file"].as_str().unwrap_or_else(|| panic!("tensor {name} not in manifest"));
+    let file = t["file"]
+        .as_str()
+        .unwrap_or_else(|| panic!("tensor {name} not in manifest"));
     let bytes = std::fs::read(golden_dir().join(file)).expect("golden tensor file");
-    let shape: Vec<usize> =
-        t["shape"].as_array().expect("shape").iter().map(|v| v.as_u64().expect("dim") as usize).collect();
+    let shape: Vec<usize> = t["shape"]
+        .as_array()
+        .expect("shape")
+        .iter()
+        .map(|v| v.as_u64().expect("dim") as usize)
+        .collect();
     let n: usize = shape.iter().product();
     assert_eq!(bytes.len(), 4 * n, "{file}: size");
-    (bytes, shape, t["dtype"].as_str().expect("dtype").to_string())
+    (
+        bytes,
+        shape,
+        t["dtype"].as_str().expect("dtype").to_string(),
+    )
 }
 
 fn f32s(m: &Value, name: &str) -> Vec<f32> {
     let (b, _, dt) = raw(m, name);
     assert_eq!(dt, "f32", "{name}");
-    b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 fn i32s(m: &Value, name: &str) -> Vec<i32> {
     let (b, _, dt) = raw(m, name);
     assert_eq!(dt, "i32", "{name}");
-    b.chunks_exact(4).map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    b.chunks_exact(4)
+        .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 /// max |a - b| / max |b|.
 fn rel_err(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    let num = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    let num = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
     let den = b.iter().map(|y| y.abs()).fold(0.0f32, f32::max);
     assert!(den > 0.0, "reference is all zero: the test could not fail");
     num / den
@@ -71,7 +89,13 @@ fn check_batch(batch: usize) {
         f32s(&m, &p("v")),
     );
     let mut den = denoiser(batch);
-    let inp = DenoiserInput { x_t: &x_t, t: &t, action: &a, hint: &h, mask: &mk };
+    let inp = DenoiserInput {
+        x_t: &x_t,
+        t: &t,
+        action: &a,
+        hint: &h,
+        mask: &mk,
+    };
     let n = den.shape().motion_len();
     let mut x0 = vec![0.0f32; n];
     den.x0(&inp, &mut x0).expect("forward runs");
@@ -81,7 +105,10 @@ fn check_batch(batch: usize) {
     den.x0_vjp(&inp, &v, &mut y, &mut g).expect("vjp runs");
     let ey = rel_err(&y, &f32s(&m, &p("vjp_x0")));
     let eg = rel_err(&g, &f32s(&m, &p("grad")));
-    assert!(ey < 1e-4 && eg < 1e-4, "vjp b{batch}: x0 rel err {ey}, grad rel err {eg}");
+    assert!(
+        ey < 1e-4 && eg < 1e-4,
+        "vjp b{batch}: x0 rel err {ey}, grad rel err {eg}"
+    );
     // A second run on the same state gives the same numbers (no state leaks between runs).
     let mut x0b = vec![0.0f32; n];
     den.x0(&inp, &mut x0b).expect("forward runs twice");
@@ -103,7 +130,8 @@ fn unguided_few_step_sampling_replays_the_jax_run() {
     let m = manifest();
     let sched_path = golden_dir().join(m["sample_schedule"].as_str().expect("schedule name"));
     let sched: Value =
-        serde_json::from_str(&std::fs::read_to_string(&sched_path).expect("schedule")).expect("json");
+        serde_json::from_str(&std::fs::read_to_string(&sched_path).expect("schedule"))
+            .expect("json");
     let steps = sched["steps"].as_array().expect("steps");
     let action = [m["sample_action"].as_i64().expect("action") as i32];
     let mut den = denoiser(1);
@@ -116,7 +144,13 @@ fn unguided_few_step_sampling_replays_the_jax_run() {
     let mut x0 = vec![0.0f32; n];
     for (i, st) in steps.iter().enumerate() {
         let t = [st["t"].as_i64().expect("t") as i32];
-        let inp = DenoiserInput { x_t: &x, t: &t, action: &action, hint: &hint, mask: &mask };
+        let inp = DenoiserInput {
+            x_t: &x,
+            t: &t,
+            action: &action,
+            hint: &hint,
+            mask: &mask,
+        };
         den.x0(&inp, &mut x0).expect("denoise step");
         if i + 1 == steps.len() {
             x.copy_from_slice(&x0);
@@ -138,10 +172,23 @@ fn unguided_few_step_sampling_replays_the_jax_run() {
 fn wrong_buffer_lengths_are_rejected_before_running() {
     let mut den = denoiser(1);
     let s = den.shape();
-    let (x, h, mk) = (vec![0.0f32; s.motion_len()], vec![0.0f32; s.hint_len()], vec![0.0f32; s.mask_len()]);
-    let inp = DenoiserInput { x_t: &x, t: &[10], action: &[0], hint: &h, mask: &mk };
+    let (x, h, mk) = (
+        vec![0.0f32; s.motion_len()],
+        vec![0.0f32; s.hint_len()],
+        vec![0.0f32; s.mask_len()],
+    );
+    let inp = DenoiserInput {
+        x_t: &x,
+        t: &[10],
+        action: &[0],
+        hint: &h,
+        mask: &mk,
+    };
     let mut short = vec![0.0f32; s.motion_len() - 1];
-    assert!(matches!(den.x0(&inp, &mut short), Err(DenoiserError::Length { what: "out", .. })));
+    assert!(matches!(
+        den.x0(&inp, &mut short),
+        Err(DenoiserError::Length { what: "out", .. })
+    ));
     let mut o = vec![0.0f32; s.motion_len()];
     let mut g = vec![0.0f32; s.motion_len()];
     assert!(matches!(
@@ -161,7 +208,9 @@ fn missing_or_mismatched_graph_files_give_errors_naming_the_file() {
     // A forward graph where the VJP graph belongs has too few inputs.
     let fwd = d.join("tiny_fwd_b1.onnx");
     match TractDenoiser::load(&fwd, &fwd, DenoiserShape::dip(1)) {
-        Err(e @ InferError::Interface { .. }) => assert!(e.to_string().contains("tiny_fwd_b1.onnx")),
+        Err(e @ InferError::Interface { .. }) => {
+            assert!(e.to_string().contains("tiny_fwd_b1.onnx"))
+        }
         other => panic!("expected an interface error, got {other:?}"),
     }
     // A batch-1 graph asked to run at batch 8 is rejected at load time.

@@ -27,7 +27,14 @@ pub struct DenoiserShape {
 impl DenoiserShape {
     /// The shape of the shipped prior for a batch size: 160 frames, 69-D, 22 joints, T 1000, 3 actions.
     pub const fn dip(batch: usize) -> Self {
-        Self { batch, frames: 160, pose_dim: 69, joints: 22, timesteps: 1000, actions: 3 }
+        Self {
+            batch,
+            frames: 160,
+            pose_dim: 69,
+            joints: 22,
+            timesteps: 1000,
+            actions: 3,
+        }
     }
 
     /// Length of an x_t, x0, v or gradient buffer.
@@ -96,7 +103,15 @@ pub enum DenoiserError {
 }
 
 fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), DenoiserError> {
-    if got == expected { Ok(()) } else { Err(DenoiserError::Length { what, expected, got }) }
+    if got == expected {
+        Ok(())
+    } else {
+        Err(DenoiserError::Length {
+            what,
+            expected,
+            got,
+        })
+    }
 }
 
 impl DenoiserInput<'_> {
@@ -111,10 +126,16 @@ impl DenoiserInput<'_> {
         check_len("hint", self.hint.len(), s.hint_len())?;
         check_len("mask", self.mask.len(), s.mask_len())?;
         if let Some(&t) = self.t.iter().find(|&&t| t < 0 || t >= s.timesteps) {
-            return Err(DenoiserError::Timestep { t, max: s.timesteps });
+            return Err(DenoiserError::Timestep {
+                t,
+                max: s.timesteps,
+            });
         }
         if let Some(&a) = self.action.iter().find(|&&a| a < 0 || a >= s.actions) {
-            return Err(DenoiserError::Action { action: a, max: s.actions });
+            return Err(DenoiserError::Action {
+                action: a,
+                max: s.actions,
+            });
         }
         Ok(())
     }
@@ -174,7 +195,13 @@ mod tests {
     fn input_check_accepts_matching_buffers() {
         let s = DenoiserShape::dip(2);
         let (x, t, a, h, m) = bufs(&s);
-        let inp = DenoiserInput { x_t: &x, t: &t, action: &a, hint: &h, mask: &m };
+        let inp = DenoiserInput {
+            x_t: &x,
+            t: &t,
+            action: &a,
+            hint: &h,
+            mask: &m,
+        };
         assert!(inp.check(&s).is_ok());
     }
 
@@ -182,20 +209,53 @@ mod tests {
     fn input_check_names_the_short_buffer() {
         let s = DenoiserShape::dip(2);
         let (x, t, a, h, m) = bufs(&s);
-        let inp = DenoiserInput { x_t: &x, t: &t, action: &a, hint: &h[1..], mask: &m };
+        let inp = DenoiserInput {
+            x_t: &x,
+            t: &t,
+            action: &a,
+            hint: &h[1..],
+            mask: &m,
+        };
         let e = inp.check(&s).unwrap_err();
-        assert!(matches!(e, DenoiserError::Length { what: "hint", .. }), "{e}");
+        assert!(
+            matches!(e, DenoiserError::Length { what: "hint", .. }),
+            "{e}"
+        );
     }
 
     #[test]
     fn input_check_rejects_out_of_range_timestep_and_action() {
         let s = DenoiserShape::dip(1);
         let (x, _, a, h, m) = bufs(&s);
-        let inp = DenoiserInput { x_t: &x, t: &[1000], action: &a, hint: &h, mask: &m };
-        assert!(matches!(inp.check(&s), Err(DenoiserError::Timestep { t: 1000, .. })));
-        let inp = DenoiserInput { x_t: &x, t: &[5], action: &[3], hint: &h, mask: &m };
-        assert!(matches!(inp.check(&s), Err(DenoiserError::Action { action: 3, .. })));
-        let inp = DenoiserInput { x_t: &x, t: &[-1], action: &a, hint: &h, mask: &m };
+        let inp = DenoiserInput {
+            x_t: &x,
+            t: &[1000],
+            action: &a,
+            hint: &h,
+            mask: &m,
+        };
+        assert!(matches!(
+            inp.check(&s),
+            Err(DenoiserError::Timestep { t: 1000, .. })
+        ));
+        let inp = DenoiserInput {
+            x_t: &x,
+            t: &[5],
+            action: &[3],
+            hint: &h,
+            mask: &m,
+        };
+        assert!(matches!(
+            inp.check(&s),
+            Err(DenoiserError::Action { action: 3, .. })
+        ));
+        let inp = DenoiserInput {
+            x_t: &x,
+            t: &[-1],
+            action: &a,
+            hint: &h,
+            mask: &m,
+        };
         assert!(inp.check(&s).is_err());
     }
 }

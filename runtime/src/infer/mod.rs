@@ -50,12 +50,17 @@ struct Graph {
 
 impl std::fmt::Debug for Graph {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Graph").field("n_inputs", &self.n_inputs).finish()
+        f.debug_struct("Graph")
+            .field("n_inputs", &self.n_inputs)
+            .finish()
     }
 }
 
 fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, InferError> {
-    let load = |msg: String| InferError::Load { path: path.to_path_buf(), msg };
+    let load = |msg: String| InferError::Load {
+        path: path.to_path_buf(),
+        msg,
+    };
     let (b, f, p, j) = (s.batch, s.frames, s.pose_dim, s.joints);
     let mut facts: Vec<InferenceFact> = vec![
         f32::fact([b, f, p]).into(),
@@ -67,12 +72,19 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
     if with_v {
         facts.push(f32::fact([b, f, p]).into());
     }
-    let mut shapes: Vec<Vec<usize>> =
-        vec![vec![b, f, p], vec![b], vec![b], vec![b, f, j, 3], vec![b, f, j]];
+    let mut shapes: Vec<Vec<usize>> = vec![
+        vec![b, f, p],
+        vec![b],
+        vec![b],
+        vec![b, f, j, 3],
+        vec![b, f, j],
+    ];
     if with_v {
         shapes.push(vec![b, f, p]);
     }
-    let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| load(format!("{e:#}")))?;
+    let mut model = tract_onnx::onnx()
+        .model_for_path(path)
+        .map_err(|e| load(format!("{e:#}")))?;
     let n_in = model.inputs.len();
     if n_in != facts.len() {
         return Err(InferError::Interface {
@@ -81,14 +93,21 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
         });
     }
     for (i, fact) in facts.into_iter().enumerate() {
-        model = model.with_input_fact(i, fact).map_err(|e| load(format!("input {i}: {e:#}")))?;
+        model = model
+            .with_input_fact(i, fact)
+            .map_err(|e| load(format!("input {i}: {e:#}")))?;
     }
-    let typed = model.into_optimized().map_err(|e| load(format!("optimize: {e:#}")))?;
+    let typed = model
+        .into_optimized()
+        .map_err(|e| load(format!("optimize: {e:#}")))?;
     let want_out = if with_v { 2 } else { 1 };
     if typed.outputs.len() != want_out {
         return Err(InferError::Interface {
             path: path.to_path_buf(),
-            msg: format!("graph has {} outputs, expected {want_out}", typed.outputs.len()),
+            msg: format!(
+                "graph has {} outputs, expected {want_out}",
+                typed.outputs.len()
+            ),
         });
     }
     for (i, o) in typed.outputs.iter().enumerate() {
@@ -101,7 +120,9 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
             });
         }
     }
-    let plan: Plan = typed.into_runnable().map_err(|e| load(format!("plan: {e:#}")))?;
+    let plan: Plan = typed
+        .into_runnable()
+        .map_err(|e| load(format!("plan: {e:#}")))?;
     let state = TypedSimpleState::new(&plan).map_err(|e| load(format!("state: {e:#}")))?;
     let mut inputs = Vec::with_capacity(n_in);
     for (i, shape) in shapes.iter().enumerate() {
@@ -110,9 +131,15 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
         } else {
             Tensor::zero::<f32>(shape)
         };
-        inputs.push(Arc::new(t.map_err(|e| load(format!("input buffer {i}: {e:#}")))?));
+        inputs.push(Arc::new(
+            t.map_err(|e| load(format!("input buffer {i}: {e:#}")))?,
+        ));
     }
-    Ok(Graph { state, n_inputs: n_in, inputs })
+    Ok(Graph {
+        state,
+        n_inputs: n_in,
+        inputs,
+    })
 }
 
 fn backend(e: impl std::fmt::Display) -> DenoiserError {
@@ -125,7 +152,11 @@ fn fill<T: Datum + Copy>(slot: &mut Arc<Tensor>, data: &[T]) -> Result<(), Denoi
         let mut view = t.try_as_plain_ram_mut().map_err(backend)?;
         let dst = view.as_slice_mut::<T>().map_err(backend)?;
         if dst.len() != data.len() {
-            return Err(DenoiserError::Length { what: "graph input", expected: dst.len(), got: data.len() });
+            return Err(DenoiserError::Length {
+                what: "graph input",
+                expected: dst.len(),
+                got: data.len(),
+            });
         }
         dst.copy_from_slice(data);
         return Ok(());
@@ -137,7 +168,11 @@ fn fill<T: Datum + Copy>(slot: &mut Arc<Tensor>, data: &[T]) -> Result<(), Denoi
 
 impl Graph {
     /// Fill the inputs and run; the outputs are tract's tensors.
-    fn run(&mut self, inp: &DenoiserInput<'_>, v: Option<&[f32]>) -> Result<TVec<TValue>, DenoiserError> {
+    fn run(
+        &mut self,
+        inp: &DenoiserInput<'_>,
+        v: Option<&[f32]>,
+    ) -> Result<TVec<TValue>, DenoiserError> {
         fill(&mut self.inputs[0], inp.x_t)?;
         fill(&mut self.inputs[1], inp.t)?;
         fill(&mut self.inputs[2], inp.action)?;
@@ -146,7 +181,11 @@ impl Graph {
         if let Some(v) = v {
             fill(&mut self.inputs[5], v)?;
         }
-        let ins: TVec<TValue> = self.inputs.iter().map(|a| TValue::from_const(a.clone())).collect();
+        let ins: TVec<TValue> = self
+            .inputs
+            .iter()
+            .map(|a| TValue::from_const(a.clone()))
+            .collect();
         debug_assert_eq!(ins.len(), self.n_inputs);
         self.state.run(ins).map_err(|e| backend(format!("{e:#}")))
     }
@@ -156,7 +195,11 @@ fn copy_out(v: &TValue, out: &mut [f32]) -> Result<(), DenoiserError> {
     let plain = v.try_as_plain_ram().map_err(backend)?;
     let src = plain.as_slice::<f32>().map_err(backend)?;
     if src.len() != out.len() {
-        return Err(DenoiserError::Length { what: "graph output", expected: out.len(), got: src.len() });
+        return Err(DenoiserError::Length {
+            what: "graph output",
+            expected: out.len(),
+            got: src.len(),
+        });
     }
     out.copy_from_slice(src);
     Ok(())
@@ -177,7 +220,11 @@ impl TractDenoiser {
     /// [`InferError`] naming the file when a graph cannot be read, optimized, or does not have
     /// the expected inputs (x_t, t, action, hint, mask[, v]) and outputs (x0[, grad]).
     pub fn load(fwd: &Path, vjp: &Path, shape: DenoiserShape) -> Result<Self, InferError> {
-        Ok(Self { shape, fwd: load_graph(fwd, &shape, false)?, vjp: load_graph(vjp, &shape, true)? })
+        Ok(Self {
+            shape,
+            fwd: load_graph(fwd, &shape, false)?,
+            vjp: load_graph(vjp, &shape, true)?,
+        })
     }
 }
 
