@@ -105,6 +105,7 @@ fn check_batch(batch: usize) {
     den.x0_vjp(&inp, &v, &mut y, &mut g).expect("vjp runs");
     let ey = rel_err(&y, &f32s(&m, &p("vjp_x0")));
     let eg = rel_err(&g, &f32s(&m, &p("grad")));
+    eprintln!("batch {batch}: forward rel err {e:.3e}, vjp x0 {ey:.3e}, grad {eg:.3e}");
     assert!(
         ey < 1e-4 && eg < 1e-4,
         "vjp b{batch}: x0 rel err {ey}, grad rel err {eg}"
@@ -165,6 +166,7 @@ fn unguided_few_step_sampling_replays_the_jax_run() {
         }
     }
     let e = rel_err(&x, &f32s(&m, "sample_x0"));
+    eprintln!("8-step sampling run: rel err {e:.3e}");
     assert!(e < 1e-4, "sampling run: rel err {e}");
 }
 
