@@ -8,6 +8,7 @@ pub mod gltf;
 pub mod preview;
 pub mod plot;
 pub mod gpu;
+pub mod infer;
 pub mod render;
 pub mod profile;
 pub mod stream;
