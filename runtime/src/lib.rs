@@ -5,5 +5,6 @@
 #![deny(missing_docs)]
 
 pub mod gltf;
+pub mod infer;
 pub mod preview;
 pub mod render;
