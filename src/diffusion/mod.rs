@@ -2,6 +2,7 @@
 pub mod denoiser;
 pub mod guidance;
 pub mod mock;
+pub mod reward_adapter;
 pub mod rng;
 pub mod sampler;
 pub mod schedule;

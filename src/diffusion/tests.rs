@@ -500,7 +500,7 @@ impl RewardFn for PelvisGoal {
 fn dip_guidance_brings_the_pelvis_closer_to_a_goal_through_fk() {
     let frames = 12;
     let goal = [1.0, 2.0];
-    let mut dist = |cfg: GuidanceConfig| {
+    let dist = |cfg: GuidanceConfig| {
         let (x, _, _) = run_guided(5, &cfg, &mut PelvisGoal::new(frames, goal));
         let mut r = PelvisGoal::new(frames, goal);
         let mut poses = vec![0.0; x.len()];
