@@ -5,10 +5,10 @@
 #![deny(missing_docs)]
 
 pub mod gltf;
-pub mod preview;
-pub mod plot;
 pub mod gpu;
 pub mod infer;
-pub mod render;
+pub mod plot;
+pub mod preview;
 pub mod profile;
+pub mod render;
 pub mod stream;
