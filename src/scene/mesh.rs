@@ -104,6 +104,36 @@ pub struct RawBlock {
     pub indices: Vec<u32>,
 }
 
+impl RawBlock {
+    /// An axis-aligned closed cube of edge `size` with its lowest corner at `lo`, wound
+    /// outward (12 triangles): a box obstacle, and the fixture the bake tests share.
+    pub fn cube(id: u64, lo: Vec3, size: f32) -> RawBlock {
+        let vertices: Vec<Vec3> = (0..8)
+            .map(|i| {
+                lo + size * Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32)
+            })
+            .collect();
+        let quads = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        let indices = quads
+            .iter()
+            .flat_map(|q| [q[0], q[1], q[2], q[0], q[2], q[3]])
+            .collect();
+        RawBlock {
+            id,
+            origin: "cube".into(),
+            vertices,
+            indices,
+        }
+    }
+}
+
 /// One change to the room.
 #[derive(Clone, Debug, PartialEq)]
 pub enum BlockUpdate {

@@ -237,29 +237,7 @@ mod tests {
     }
 
     pub(crate) fn cube_block(id: u64, lo: Vec3, size: f32) -> RawBlock {
-        let v: Vec<Vec3> = (0..8)
-            .map(|i| {
-                lo + size * Vec3::new((i & 1) as f32, ((i >> 1) & 1) as f32, ((i >> 2) & 1) as f32)
-            })
-            .collect();
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        let mut ix = Vec::new();
-        for q in quads {
-            ix.extend([q[0], q[1], q[2], q[0], q[2], q[3]]);
-        }
-        RawBlock {
-            id,
-            origin: "cube".into(),
-            vertices: v,
-            indices: ix,
-        }
+        RawBlock::cube(id, lo, size)
     }
 
     #[test]
