@@ -70,6 +70,19 @@ def model_graphs(model: str, name: str) -> tuple[str, str, str]:
             os.path.join(model, f"{name}_vjp_b1.onnx"), f"export {name}")
 
 
+def split_graphs(model: str):
+    """(fwdres_b1, bwd_b1) of a package that has the VJP split, else None."""
+    mpath = os.path.join(model, "manifest.json")
+    if not os.path.isfile(mpath):
+        return None
+    with open(mpath) as f:
+        g = json.load(f).get("graphs", {})
+    if "fwdres_b1" in g and "bwd_b1" in g:
+        return (os.path.join(model, g["fwdres_b1"]["file"]),
+                os.path.join(model, g["bwd_b1"]["file"]))
+    return None
+
+
 def ort_times(path: str, feeds: dict, runs: int) -> dict:
     """Median / min ms of one onnxruntime call (1 intra-op thread) after 3 warm-ups."""
     import numpy as np
@@ -133,6 +146,22 @@ def main(argv=None) -> int:
            "ort": {"forward": ort_times(fwd, {k: inp[k] for k in names}, a.runs),
                    "vjp": ort_times(vjp, {k: inp[k] for k in names + ["v"]}, a.runs)},
            "ort_version": __import__("onnxruntime").__version__}
+    split = split_graphs(model)
+    if split:
+        # The VJP split: fwdres at the same inputs, then bwd on its residual outputs + v.
+        import onnxruntime as ort
+
+        fr, bw = split
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        so.inter_op_num_threads = 1
+        outs = ort.InferenceSession(fr, so).run(None, {k: inp[k] for k in names})
+        bnames = [i.name for i in ort.InferenceSession(bw, so).get_inputs()]
+        bfeeds = dict(zip(bnames, list(outs[1:]) + [inp["v"]]))
+        res["ort"]["fwdres"] = ort_times(fr, {k: inp[k] for k in names}, a.runs)
+        res["ort"]["bwd"] = ort_times(bw, bfeeds, a.runs)
+        res["flops"]["fwdres"] = graph_flops(fr)
+        res["flops"]["bwd"] = graph_flops(bw)
     out = a.out or "/tmp"
     os.makedirs(out, exist_ok=True)
     jpath = os.path.join(out, "ort.json")

@@ -183,21 +183,25 @@ fn main() {
     let cfg = GuidanceConfig::dip();
     let mut sampler = Sampler::new(s);
 
+    let mut chunk_cfg =
+        |seed: u64, sampler: &mut Sampler, den: &mut TractDenoiser, cfg: &GuidanceConfig| {
+            let mut rng = Pcg32::new(seed, 0);
+            let t0 = Instant::now();
+            let st = sampler
+                .sample(
+                    den,
+                    &sched,
+                    &norm,
+                    &cond,
+                    cfg,
+                    &mut reward,
+                    Noise::Seeded(&mut rng),
+                )
+                .expect("samples");
+            (st, t0.elapsed())
+        };
     let mut chunk = |seed: u64, sampler: &mut Sampler, den: &mut TractDenoiser| {
-        let mut rng = Pcg32::new(seed, 0);
-        let t0 = Instant::now();
-        let st = sampler
-            .sample(
-                den,
-                &sched,
-                &norm,
-                &cond,
-                &cfg,
-                &mut reward,
-                Noise::Seeded(&mut rng),
-            )
-            .expect("samples");
-        (st, t0.elapsed())
+        chunk_cfg(seed, sampler, den, &cfg)
     };
     for i in 0..2 {
         chunk(100 + i, &mut sampler, &mut den);
@@ -221,6 +225,32 @@ fn main() {
     let a = sampler.result().to_vec();
     chunk(7, &mut sampler, &mut den);
     let deterministic = a == sampler.result();
+
+    // Same run, for comparison: the chunk without the VJP split (forward+VJP graph for every
+    // guidance iteration), and with K = 1 guidance iteration per step.
+    let split = den.has_split();
+    let mut wall_of = |den: &mut TractDenoiser, sampler: &mut Sampler, cfg: &GuidanceConfig| {
+        let mut w: Vec<f64> = (0..runs.max(3))
+            .map(|i| ms(chunk_cfg(1 + i as u64, sampler, den, cfg).1))
+            .collect();
+        median(&mut w)
+    };
+    let wall_nosplit = if split {
+        den.set_use_split(false);
+        let w = wall_of(&mut den, &mut sampler, &cfg);
+        den.set_use_split(true);
+        w
+    } else {
+        f64::NAN
+    };
+    let k1 = GuidanceConfig {
+        iterations: 1,
+        ..cfg
+    };
+    let wall_k1 = wall_of(&mut den, &mut sampler, &k1);
+    let mut chunk = |seed: u64, sampler: &mut Sampler, den: &mut TractDenoiser| {
+        chunk_cfg(seed, sampler, den, &cfg)
+    };
 
     // The FK share of a reward call, timed alone on the last chunk's poses.
     let fk = rewards.fk();
@@ -278,6 +308,19 @@ fn main() {
         den.x0_vjp(&inp, &v, &mut o1, &mut o2).expect("vjp");
         tv.push(ms(t0.elapsed()));
     }
+    // The split pair at the same input: x0_keep (fwdres) then vjp_last (bwd only).
+    let (mut tk, mut tb) = (Vec::new(), Vec::new());
+    if split {
+        for _ in 0..20 {
+            let t0 = Instant::now();
+            den.x0_keep(&inp, &mut o1).expect("x0_keep");
+            tk.push(ms(t0.elapsed()));
+            let t0 = Instant::now();
+            den.vjp_last(&inp, &v, &mut o1, &mut o2).expect("vjp_last");
+            tb.push(ms(t0.elapsed()));
+        }
+    }
+    let (keep_call, bwd_call) = (median(&mut tk), median(&mut tb));
     let minf = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     let (fwd_min, vjp_min) = (minf(&tf), minf(&tv));
     let (fwd_call, vjp_call) = (median(&mut tf), median(&mut tv));
@@ -298,8 +341,24 @@ fn main() {
     let fk_est = fk_call * nr;
     let rows = [
         ("denoise", med(&r.denoise), format!("{nd} forward calls")),
-        ("guidance fwd", med(&r.gfwd), format!("{ngf} forward calls")),
-        ("VJP", med(&r.vjp), format!("{nv} forward+VJP calls")),
+        (
+            "guidance fwd",
+            med(&r.gfwd),
+            if split {
+                format!("{ngf} fwdres calls (forward that keeps the VJP residuals)")
+            } else {
+                format!("{ngf} forward calls")
+            },
+        ),
+        (
+            "VJP",
+            med(&r.vjp),
+            if split {
+                format!("{nv} bwd calls (backward from the kept residuals)")
+            } else {
+                format!("{nv} forward+VJP calls")
+            },
+        ),
         (
             "rewards",
             reward_ms - fk_est,
@@ -342,6 +401,22 @@ fn main() {
          {vjp_call:.2} / {vjp_min:.2} ms; chunk wall min {:.1} ms",
         minf(&r.wall)
     );
+    if split {
+        let _ = writeln!(
+            md,
+            "VJP split (same run): fwdres {keep_call:.2} ms + bwd {bwd_call:.2} ms per guidance \
+             iteration vs forward + forward+VJP {:.2} ms; chunk wall {wall:.1} ms with the split, \
+             {wall_nosplit:.1} ms without ({:.2}x)",
+            fwd_call + vjp_call,
+            wall_nosplit / wall
+        );
+    }
+    let _ = writeln!(
+        md,
+        "K = 1 guidance iteration per step (same run): chunk wall {wall_k1:.1} ms ({:.2} of K = {})",
+        wall_k1 / wall,
+        cfg.iterations
+    );
     let _ = writeln!(
         md,
         "allocations (counting global allocator): forward call {fa} allocs / {:.2} MB, \
@@ -359,6 +434,8 @@ fn main() {
         "tract_call_ms": {"forward": fwd_call, "vjp": vjp_call},
         "tract_call_min_ms": {"forward": fwd_min, "vjp": vjp_min},
         "allocs": {"forward": [fa, fb], "vjp": [va, vb], "chunk": [ca, cb]},
+        "split": split, "wall_ms_no_split": wall_nosplit, "wall_ms_k1": wall_k1,
+        "split_call_ms": {"fwdres": keep_call, "bwd": bwd_call},
     });
     let mut series = vec![Series {
         label: "tract".into(),
@@ -380,11 +457,23 @@ fn main() {
         let g1 = o["sgemm"][0]["gflops"].as_f64().unwrap_or(f64::NAN);
         let gn = o["sgemm"][1]["gflops"].as_f64().unwrap_or(f64::NAN);
         let tn = o["sgemm"][1]["threads"].as_u64().unwrap_or(0);
-        let chunk_flops = (nd + ngf) * ff + nv * fv;
+        // With the split, each guidance iteration's VJP is only the backward half: the
+        // forward+VJP graph's products minus one forward's.
+        let chunk_flops = if split {
+            (nd + ngf) * ff + nv * (fv - ff)
+        } else {
+            (nd + ngf) * ff + nv * fv
+        };
         let floor1 = chunk_flops / g1 / 1e6;
         let floorn = chunk_flops / gn / 1e6;
         let den_ms = med(&r.denoise) + med(&r.gfwd) + med(&r.vjp);
-        let ort_chunk = (nd + ngf) * of + nv * ov;
+        let ort_chunk = match (
+            o["ort"]["fwdres"]["median_ms"].as_f64(),
+            o["ort"]["bwd"]["median_ms"].as_f64(),
+        ) {
+            (Some(ofr), Some(obw)) if split => nd * of + ngf * ofr + nv * obw,
+            _ => (nd + ngf) * of + nv * ov,
+        };
         let _ = writeln!(md);
         let _ = writeln!(
             md,

@@ -747,6 +747,25 @@ impl<D: Denoiser> Denoiser for ProfiledDenoiser<'_, D> {
         self.prof
             .time(Stage::Vjp, || inner.x0_vjp(input, v, out_x0, out_grad))
     }
+
+    fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        let inner = &mut self.inner;
+        self.prof
+            .time(Stage::DenoiseStep, || inner.x0_keep(input, out))
+    }
+
+    fn vjp_last(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        scratch_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        let inner = &mut self.inner;
+        self.prof.time(Stage::Vjp, || {
+            inner.vjp_last(input, v, scratch_x0, out_grad)
+        })
+    }
 }
 
 /// What a demo run produced.

@@ -234,8 +234,10 @@ fn goal_distance(cfg: GuidanceConfig, goal: [f32; 2], seed: u64) -> (f32, Vec<f3
     )
 }
 
+/// Failed (dip 0.8227 m vs none 0.8133 m) while the guidance step was the original's per-step
+/// rule with scale 1: 16 iterations moved mu ~3% as far as the original's 9,900. With the
+/// step-mass match (`GuidanceConfig::match_mass`) dip reaches ~0.45 m against 0.8 m.
 #[test]
-#[ignore = "FAILS (2026-12-12): seed 1 dip 0.8227 m vs none 0.8133 m with the tiny random model; under investigation"]
 fn dip_and_mu_direct_guidance_reduce_the_pelvis_goal_distance_of_the_tiny_model() {
     let goal = [1.0, 1.0];
     for seed in [1u64, 2] {

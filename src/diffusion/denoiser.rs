@@ -175,6 +175,33 @@ pub trait Denoiser {
         out_x0: &mut [f32],
         out_grad: &mut [f32],
     ) -> Result<(), DenoiserError>;
+
+    /// Predict x0 like [`Denoiser::x0`], keeping what [`Denoiser::vjp_last`] needs to give
+    /// `J^T v` at this same input without running the forward pass again (a backend with the
+    /// VJP split at its residuals). Default: [`Denoiser::x0`].
+    ///
+    /// # Errors
+    /// As [`Denoiser::x0`].
+    fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        self.x0(input, out)
+    }
+
+    /// `J^T v` at `input` into `out_grad`. When `input` is the input of the last
+    /// [`Denoiser::x0_keep`] call, a backend that kept its residuals runs only the backward
+    /// part; otherwise (and by default) this is [`Denoiser::x0_vjp`], which may overwrite
+    /// `scratch_x0` with x0.
+    ///
+    /// # Errors
+    /// As [`Denoiser::x0_vjp`].
+    fn vjp_last(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        scratch_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        self.x0_vjp(input, v, scratch_x0, out_grad)
+    }
 }
 
 #[cfg(test)]

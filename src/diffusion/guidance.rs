@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use crate::diffusion::denoiser::{Denoiser, DenoiserError, DenoiserInput, DenoiserShape};
 use crate::diffusion::sampler::Inpaint;
-use crate::diffusion::schedule::{Normalizer, Step};
+use crate::diffusion::schedule::{Normalizer, Schedule, Step};
 
 /// A differentiable reward of one motion.
 pub trait RewardFn {
@@ -77,7 +77,16 @@ pub struct GuidanceConfig {
     pub min_variance: f64,
     /// Per-candidate L2 clip of `dR/dx0_norm` (`f32::INFINITY` disables it).
     pub max_grad_norm: f32,
+    /// Multiply `scale` by [`GuidanceConfig::mass_factor`] of the schedule being sampled, so
+    /// that a few-step schedule moves mu as far in total as the original's 1000 steps x 10
+    /// iterations (see [`ORIGINAL_STEP_MASS`]).
+    pub match_mass: bool,
 }
+
+/// The original DIP's total guidance step mass, `sum over guided steps of K * max(sigma^2,
+/// 0.01)` for the 1000-step cosine DDPM with K = 10 and t >= 10 (computed by
+/// [`GuidanceConfig::original_step_mass`]; pinned by a test).
+pub const ORIGINAL_STEP_MASS: f64 = 179.827_628;
 
 impl GuidanceConfig {
     /// No guidance.
@@ -88,8 +97,9 @@ impl GuidanceConfig {
         }
     }
 
-    /// DIP with the original's step rule: 2 iterations per step (few-step budget), scale 1,
-    /// `min_t` 10, variance floor 0.01, gradient clip 100.
+    /// DIP with the original's step rule: 2 iterations per step (few-step budget), scale 1
+    /// times the step-mass match (`match_mass`), `min_t` 10, variance floor 0.01, gradient
+    /// clip 100.
     pub const fn dip() -> Self {
         Self {
             mode: GuidanceMode::Dip,
@@ -98,6 +108,64 @@ impl GuidanceConfig {
             min_t: 10,
             min_variance: 0.01,
             max_grad_norm: 100.0,
+            match_mass: true,
+        }
+    }
+
+    /// The total step mass of this config on `schedule`: the sum over the guided steps of
+    /// `iterations * scale * max(variance, min_variance)` (what mu can move, per unit of
+    /// reward gradient, over one sampling run).
+    pub fn step_mass(&self, schedule: &Schedule) -> f64 {
+        schedule
+            .steps()
+            .iter()
+            .filter(|st| self.guides(st.t))
+            .map(|st| {
+                self.iterations as f64 * f64::from(self.scale) * st.variance.max(self.min_variance)
+            })
+            .sum()
+    }
+
+    /// [`Self::step_mass`] of the original DIP: 1000-step cosine DDPM, 10 iterations per
+    /// step for t >= 10, scale 1, variance floor 0.01.
+    pub fn original_step_mass() -> f64 {
+        let original = Self {
+            iterations: 10,
+            scale: 1.0,
+            min_t: 10,
+            min_variance: 0.01,
+            ..Self::dip()
+        };
+        Schedule::teacher(1000).map_or(f64::NAN, |s| original.step_mass(&s))
+    }
+
+    /// `ORIGINAL_STEP_MASS / step_mass(schedule)` at scale 1 (1 when nothing is guided): the
+    /// factor that gives a few-step schedule the original's total step. For the shipped
+    /// 8-step student with K = 2 it is ~34: with scale 1 the 16 guidance iterations moved mu
+    /// ~3% as far as the original's 9,900, and guidance barely changed the motion.
+    pub fn mass_factor(&self, schedule: &Schedule) -> f64 {
+        let m = Self {
+            scale: 1.0,
+            ..*self
+        }
+        .step_mass(schedule);
+        if m > 0.0 && m.is_finite() {
+            ORIGINAL_STEP_MASS / m
+        } else {
+            1.0
+        }
+    }
+
+    /// The config the sampler runs on `schedule`: with `match_mass`, `scale` multiplied by
+    /// [`Self::mass_factor`] (and `match_mass` cleared); otherwise unchanged.
+    pub fn resolved(&self, schedule: &Schedule) -> Self {
+        if !self.match_mass {
+            return *self;
+        }
+        Self {
+            scale: (f64::from(self.scale) * self.mass_factor(schedule)) as f32,
+            match_mass: false,
+            ..*self
         }
     }
 
@@ -265,7 +333,7 @@ pub fn reward_grad_through_denoiser<D: Denoiser + ?Sized>(
         mask: ctx.mask,
     };
     let t0 = Instant::now();
-    den.x0(&input, &mut s.x0)?;
+    den.x0_keep(&input, &mut s.x0)?;
     stats.forward_time += t0.elapsed();
     stats.forward_calls += 1;
     let inp = ctx.inpaint.filter(|p| p.active(t));
@@ -286,7 +354,7 @@ pub fn reward_grad_through_denoiser<D: Denoiser + ?Sized>(
         hint: ctx.hint,
         mask: ctx.mask,
     };
-    den.x0_vjp(&input, &s.v, &mut s.x0, &mut s.grad)?;
+    den.vjp_last(&input, &s.v, &mut s.x0, &mut s.grad)?;
     stats.vjp_time += t0.elapsed();
     stats.vjp_calls += 1;
     Ok(())

@@ -367,6 +367,8 @@ impl Sampler {
                 self.x.copy_from_slice(init);
             }
         }
+        let resolved = guidance.resolved(sched);
+        let guidance = &resolved;
         let ctx = GuideContext {
             shape: s,
             norm,

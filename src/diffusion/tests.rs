@@ -666,3 +666,29 @@ fn guidance_modes_select_what_they_say() {
         .guides(999)
     );
 }
+
+#[test]
+fn original_step_mass_is_pinned_and_matching_restores_it_on_a_few_step_schedule() {
+    let m = GuidanceConfig::original_step_mass();
+    assert!(
+        (m - crate::diffusion::guidance::ORIGINAL_STEP_MASS).abs() < 1e-3,
+        "original step mass {m}"
+    );
+    let sched = Schedule::respaced(8, 1000).expect("8-step schedule");
+    let cfg = GuidanceConfig::dip();
+    let f = cfg.mass_factor(&sched);
+    assert!(
+        f > 5.0,
+        "an 8-step K=2 schedule should need a larger scale, got {f}"
+    );
+    let r = cfg.resolved(&sched);
+    assert!(!r.match_mass && (r.step_mass(&sched) - m).abs() < 1e-3 * m);
+    // Without match_mass the scale is left alone.
+    let plain = GuidanceConfig {
+        match_mass: false,
+        ..cfg
+    };
+    assert_eq!(plain.resolved(&sched), plain);
+    // Nothing guided: factor 1, no division by zero.
+    assert_eq!(GuidanceConfig::none().mass_factor(&sched), 1.0);
+}

@@ -9,6 +9,12 @@ Graphs (all float32 unless noted; B fixed per file):
 - ``<name>_vjp_b<B>.onnx``: the same inputs plus v [B,160,69]; outputs x0 [B,160,69] and
   grad [B,160,69] = J^T v with J = d x0 / d x_t (jax.vjp).
 
+- ``<name>_fwdres_b<B>.onnx`` and ``<name>_bwd_b<B>.onnx`` (the VJP split in two, see
+  ``split_vjp_fns``): the forward inputs -> x0 and the R residuals r0..r{R-1} that jax.vjp
+  keeps; then (r0..r{R-1}, v) -> grad. Guidance evaluates x0_hat(mu) for the reward and
+  then J^T v at the same mu: the split runs the forward once instead of twice (the
+  forward+VJP graph recomputes it), with the same result (jax's own residuals).
+
 ``check_ops`` rejects any node outside the default ONNX domain.
 """
 
@@ -48,6 +54,66 @@ def vjp_fn(params, cfg: ModelConfig):
         return y, g
 
     return fv
+
+
+def split_vjp_fns(params, cfg: ModelConfig, batch: int, probes: int = 3):
+    """The VJP split at its residuals: (fwdres, bwd, residual ShapeDtypeStructs).
+
+    ``fwdres(x_t, t, action, hint, mask) -> (x0, r_0, .., r_{R-1})`` and
+    ``bwd(r_0, .., r_{R-1}, v) -> J^T v``. The residuals are the leaves of the pullback that
+    jax.vjp returns (a ``jax.tree_util.Partial``). Leaves that do not depend on the inputs
+    (weights and values computed from weights only) are found by evaluating the pullback at
+    ``probes`` random input sets (different x_t, t, hint, mask and every action) and keeping
+    the leaves that are bit-identical in all; they are baked into ``bwd`` as constants instead
+    of being passed. Both functions replay one fixed jaxpr (``jax.core.eval_jaxpr``), so the
+    leaf order is the same when jax2onnx traces them again.
+    """
+    f = forward_fn(params, cfg)
+    F, J, P = cfg.frames, cfg.joints, cfg.pose_dim
+
+    def leaves(x, t, action, hint, mask):
+        y, pull = jax.vjp(lambda x: f(x, t, action, hint, mask), x)
+        return y, jax.tree_util.tree_flatten(pull)
+
+    runs = []
+    for k in range(max(2, probes)):
+        r = np.random.default_rng(1000 + k)
+        inp = (jnp.asarray(r.standard_normal((batch, F, P)), jnp.float32),
+               jnp.asarray(r.integers(0, cfg.T, batch), jnp.int32),
+               jnp.full((batch,), k % cfg.n_actions, jnp.int32),
+               jnp.asarray(r.standard_normal((batch, F, J, 3)), jnp.float32),
+               jnp.asarray(r.random((batch, F, J)) < 0.3, jnp.float32))
+        runs.append(leaves(*inp)[1])
+    L0, tdef = runs[0]
+    const = [all(np.array_equal(np.asarray(L0[i]), np.asarray(r[0][i])) for r in runs[1:])
+             for i in range(len(L0))]
+    var_idx = [i for i, c in enumerate(const) if not c]
+
+    def fr_all(x, t, action, hint, mask):
+        y, (ls, _) = leaves(x, t, action, hint, mask)
+        return (y, *ls)
+
+    cj = jax.make_jaxpr(fr_all)(*input_specs(cfg, batch, False))
+
+    def fwdres(x_t, t, action, hint, mask):
+        outs = jax.core.eval_jaxpr(cj.jaxpr, cj.consts, x_t, t, action, hint, mask)
+        return (outs[0], *[outs[1 + i] for i in var_idx])
+
+    def bwd_all(*args):
+        (g,) = jax.tree_util.tree_unflatten(tdef, list(args[:-1]))(args[-1])
+        return g
+
+    leaf_specs = [jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for x in L0]
+    v_spec = jax.ShapeDtypeStruct((batch, F, P), jnp.float32)
+    bj = jax.make_jaxpr(bwd_all)(*leaf_specs, v_spec)
+    cvals = {i: np.asarray(L0[i]) for i in range(len(L0)) if const[i]}
+
+    def bwd(*args):
+        it = iter(args[:-1])
+        ls = [jnp.asarray(cvals[i]) if const[i] else next(it) for i in range(len(L0))]
+        return jax.core.eval_jaxpr(bj.jaxpr, bj.consts, *ls, args[-1])[0]
+
+    return fwdres, bwd, [leaf_specs[i] for i in var_idx]
 
 
 def input_specs(cfg: ModelConfig, batch: int, with_v: bool):
@@ -137,8 +203,10 @@ def export_graph(fn, specs, names_in, names_out, path: str) -> dict:
     return {"path": path, "bytes": os.path.getsize(path), "ops": ops, "nodes": len(m.graph.node)}
 
 
-def export_model(params, cfg: ModelConfig, out_dir: str, name: str, batches=(1, 8)) -> list:
-    """Write forward and VJP graphs for each batch size; returns their descriptions."""
+def export_model(params, cfg: ModelConfig, out_dir: str, name: str, batches=(1, 8),
+                 split: bool = True) -> list:
+    """Write forward and VJP graphs (and, with ``split``, the fwdres/bwd pair) for each
+    batch size; returns their descriptions."""
     os.makedirs(out_dir, exist_ok=True)
     res = []
     for b in batches:
@@ -148,6 +216,13 @@ def export_model(params, cfg: ModelConfig, out_dir: str, name: str, batches=(1, 
         res.append(export_graph(vjp_fn(params, cfg), input_specs(cfg, b, True),
                                 INPUT_NAMES + ["v"], ["x0", "grad"],
                                 os.path.join(out_dir, f"{name}_vjp_b{b}.onnx")))
+        if split:
+            fr, bw, rspecs = split_vjp_fns(params, cfg, b)
+            rn = [f"r{i}" for i in range(len(rspecs))]
+            res.append(export_graph(fr, input_specs(cfg, b, False), INPUT_NAMES, ["x0"] + rn,
+                                    os.path.join(out_dir, f"{name}_fwdres_b{b}.onnx")))
+            res.append(export_graph(bw, rspecs + [input_specs(cfg, b, True)[-1]], rn + ["v"],
+                                    ["grad"], os.path.join(out_dir, f"{name}_bwd_b{b}.onnx")))
     return res
 
 
@@ -162,12 +237,14 @@ def main(argv=None) -> None:
     ap.add_argument("--out", required=True)
     ap.add_argument("--name", default="student")
     ap.add_argument("--batches", default="1,8")
+    ap.add_argument("--no-split", action="store_true", help="skip the fwdres/bwd graphs")
     a = ap.parse_args(argv)
     cpath = a.config or os.path.join(os.path.dirname(a.ckpt), "config.json")
     with open(cpath) as f:
         cfg = ModelConfig.from_dict(json.load(f)["model"])
     params = load_params(a.ckpt, cfg)
-    res = export_model(params, cfg, a.out, a.name, [int(x) for x in a.batches.split(",")])
+    res = export_model(params, cfg, a.out, a.name, [int(x) for x in a.batches.split(",")],
+                       split=not a.no_split)
     print(json.dumps(res, indent=1))
 
 
@@ -175,4 +252,4 @@ if __name__ == "__main__":
     main()
 
 
-__all__ = ["export_model", "forward_fn", "vjp_fn", "check_ops", "input_specs", "np"]
+__all__ = ["export_model", "forward_fn", "vjp_fn", "split_vjp_fns", "check_ops", "input_specs", "np"]

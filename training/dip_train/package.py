@@ -13,7 +13,8 @@ interface and arithmetic stay float32 (tract folds the casts at load). This halv
 changes outputs by the float16 rounding of the weights (measured by ``fp16_error``; opt-in).
 
 Output folder (``--out``):
-- ``<name>_{fwd,vjp}_b<B>.onnx``: the graphs, weights by reference;
+- ``<name>_{fwd,vjp}_b<B>.onnx`` (and ``<name>_{fwdres,bwd}_b<B>.onnx`` when the source has
+  both): the graphs, weights by reference;
 - ``<name>_weights.bin``: the shared weights;
 - ``<name>_schedule.json`` (copied from ``--schedule`` when given);
 - ``manifest.json``: format, model config, per-graph facts, sizes, sha256 of every file,
@@ -39,6 +40,8 @@ from onnx import TensorProto, helper, numpy_helper
 FORMAT = "dip-model-package/1"
 ALIGN = 64
 KINDS = ("fwd", "vjp")
+# The VJP split at its residuals (export.split_vjp_fns): packaged when both files exist.
+SPLIT_KINDS = ("fwdres", "bwd")
 
 
 class PackageError(ValueError):
@@ -147,6 +150,10 @@ def package(src: str, name: str, out: str, batches=(1, 8), schedule: str | None 
             extra: dict | None = None) -> dict:
     """Package `src`/<name>_{fwd,vjp}_b<B>.onnx into `out`; returns (and writes) the manifest."""
     srcs = [(k, b, os.path.join(src, graph_name(name, k, b))) for b in batches for k in KINDS]
+    for b in batches:
+        split = [(k, b, os.path.join(src, graph_name(name, k, b))) for k in SPLIT_KINDS]
+        if all(os.path.isfile(p) for _, _, p in split):
+            srcs += split
     for _, _, p in srcs:
         if not os.path.isfile(p):
             raise PackageError(f"{p}: source graph not found")

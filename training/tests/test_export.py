@@ -24,10 +24,14 @@ def _rel(a, b):
 
 def test_exported_graphs_use_only_standard_ops_at_opset_18(exported):
     _, _, res = exported
-    for r in res.values():
+    assert set(res) == {"fwd", "vjp", "fwdres", "bwd"}
+    for kind, r in res.items():
         m = onnx.load(r["path"])
         assert all(n.domain in ("", "ai.onnx") for n in m.graph.node)
         assert max(o.version for o in m.opset_import if o.domain in ("", "ai.onnx")) >= 18
+        if kind == "bwd":  # residuals r0..r{R-1} and v
+            assert [i.name for i in m.graph.input][-1] == "v"
+            continue
         kinds = {i.name: i.type.tensor_type.elem_type for i in m.graph.input}
         assert kinds["t"] == onnx.TensorProto.INT32 and kinds["action"] == onnx.TensorProto.INT32
         assert len(m.graph.initializer) > 0  # weights are initializers, not inputs
@@ -47,6 +51,30 @@ def test_onnxruntime_matches_jax_for_forward_and_vjp(exported):
     y2_ref, g_ref = jax.jit(export.vjp_fn(p, cfg))(*[inp[k] for k in names + ["v"]])
     assert _rel(y2, np.asarray(y2_ref)) < 1e-4
     assert _rel(g, np.asarray(g_ref)) < 1e-4
+
+
+def test_vjp_split_at_the_residuals_matches_jax_vjp_in_jax_and_onnxruntime(exported):
+    cfg, p, res = exported
+    names = export.INPUT_NAMES
+    fr_j, bw_j, rspecs = export.split_vjp_fns(p, cfg, 2)
+    for seed in (4, 5):  # two different inputs: the baked constants hold for both
+        inp = random_inputs(np.random.default_rng(seed), cfg, 2)
+        y_ref, g_ref = jax.jit(export.vjp_fn(p, cfg))(*[inp[k] for k in names + ["v"]])
+        outs = fr_j(*[inp[k] for k in names])
+        assert len(outs) == 1 + len(rspecs)
+        assert _rel(np.asarray(outs[0]), np.asarray(y_ref)) < 1e-5
+        assert _rel(np.asarray(bw_j(*outs[1:], inp["v"])), np.asarray(g_ref)) < 1e-5
+        fr = ort.InferenceSession(res["fwdres"]["path"])
+        bw = ort.InferenceSession(res["bwd"]["path"])
+        o = fr.run(None, {k: inp[k] for k in names})
+        bnames = [i.name for i in bw.get_inputs()]
+        (g,) = bw.run(None, dict(zip(bnames, o[1:] + [inp["v"]])))
+        assert _rel(o[0], np.asarray(y_ref)) < 1e-4
+        assert _rel(g, np.asarray(g_ref)) < 1e-4
+    # The weights are baked into bwd, not passed as residuals.
+    for w in jax.tree_util.tree_leaves(p):
+        w = np.asarray(w)
+        assert not any(r.shape == w.shape and np.array_equal(r, w) for r in o[1:])
 
 
 def test_broadcast_initializers_are_stored_small_and_expanded_exactly():

@@ -12,6 +12,14 @@
 //!
 //! [`TractDenoiser::load_package`] loads the shipped form ([`package`]): graphs that share one
 //! external-data weights file, checked against the manifest's sha256 first.
+//!
+//! When the package also has the VJP split at its residuals (`fwdres`: inputs -> x0 and the
+//! R tensors jax.vjp keeps; `bwd`: those R tensors and v -> `J^T v`, see
+//! `training/dip_train/export.py`), [`Denoiser::x0_keep`] runs `fwdres` and keeps the
+//! residuals (tract's own output tensors, no copy) with a copy of the input, and
+//! [`Denoiser::vjp_last`] at that same input runs only `bwd`. Guidance evaluates x0 and then
+//! `J^T v` at the same point, so this removes the forward pass the forward+VJP graph would
+//! recompute. Any other input falls back to the forward+VJP graph.
 
 pub mod package;
 
@@ -70,6 +78,17 @@ impl std::fmt::Debug for Graph {
 }
 
 fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, InferError> {
+    load_graph_outputs(path, s, with_v, if with_v { Some(2) } else { Some(1) })
+}
+
+/// `n_out`: the exact output count, every output f32 [b, f, p]; `None`: at least one output,
+/// only the first is checked (the fwdres graph, whose residual outputs have their own shapes).
+fn load_graph_outputs(
+    path: &Path,
+    s: &DenoiserShape,
+    with_v: bool,
+    n_out: Option<usize>,
+) -> Result<Graph, InferError> {
     let load = |msg: String| InferError::Load {
         path: path.to_path_buf(),
         msg,
@@ -113,17 +132,18 @@ fn load_graph(path: &Path, s: &DenoiserShape, with_v: bool) -> Result<Graph, Inf
     let typed = model
         .into_optimized()
         .map_err(|e| load(format!("optimize: {e:#}")))?;
-    let want_out = if with_v { 2 } else { 1 };
-    if typed.outputs.len() != want_out {
+    let n_outputs = typed.outputs.len();
+    if n_out.is_some_and(|n| n != n_outputs) || n_outputs == 0 {
         return Err(InferError::Interface {
             path: path.to_path_buf(),
             msg: format!(
-                "graph has {} outputs, expected {want_out}",
-                typed.outputs.len()
+                "graph has {n_outputs} outputs, expected {}",
+                n_out.map_or("at least 1".to_string(), |n| n.to_string())
             ),
         });
     }
-    for (i, o) in typed.outputs.iter().enumerate() {
+    let checked = n_out.unwrap_or(1);
+    for (i, o) in typed.outputs.iter().take(checked).enumerate() {
         let fact = typed.outlet_fact(*o).map_err(|e| load(format!("{e:#}")))?;
         let shape: Option<Vec<usize>> = fact.shape.as_concrete().map(|c| c.to_vec());
         if shape.as_deref() != Some(&[b, f, p][..]) || fact.datum_type != f32::datum_type() {
@@ -218,12 +238,135 @@ fn copy_out(v: &TValue, out: &mut [f32]) -> Result<(), DenoiserError> {
     Ok(())
 }
 
-/// The motion prior through tract: forward and forward+VJP graphs at one fixed batch size.
+/// The backward half of the VJP split: (r_0..r_{R-1}, v) -> `J^T v`.
+struct Backward {
+    state: TypedSimpleState,
+    /// Reusable `v` input.
+    v: Arc<Tensor>,
+}
+
+/// The VJP split at its residuals, and what the last `x0_keep` kept.
+struct Split {
+    fwdres: Graph,
+    bwd: Backward,
+    /// Residuals of the last `fwdres` run (empty: nothing kept).
+    kept: TVec<TValue>,
+    /// The input those residuals belong to: x_t, t, action, hint, mask.
+    kept_x: Vec<f32>,
+    kept_t: Vec<i32>,
+    kept_action: Vec<i32>,
+    kept_hint: Vec<f32>,
+    kept_mask: Vec<f32>,
+}
+
+impl std::fmt::Debug for Split {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Split")
+            .field(
+                "residuals",
+                &self.fwdres.state.model().outputs.len().saturating_sub(1),
+            )
+            .field("kept", &!self.kept.is_empty())
+            .finish()
+    }
+}
+
+impl Split {
+    fn load(fwdres: &Path, bwd: &Path, s: &DenoiserShape) -> Result<Self, InferError> {
+        let fr = load_graph_outputs(fwdres, s, false, None)?;
+        let n_res = fr.state.model().outputs.len() - 1;
+        let interface = |msg: String| InferError::Interface {
+            path: bwd.to_path_buf(),
+            msg,
+        };
+        let load = |msg: String| InferError::Load {
+            path: bwd.to_path_buf(),
+            msg,
+        };
+        // The bwd graph's inputs are fwdres's residual outputs (declared concrete shapes)
+        // plus v [b, f, p].
+        let mut model = tract_onnx::onnx()
+            .model_for_path(bwd)
+            .map_err(|e| load(format!("{e:#}")))?;
+        if model.inputs.len() != n_res + 1 {
+            return Err(interface(format!(
+                "graph has {} inputs, expected {} residuals (from {}) + v",
+                model.inputs.len(),
+                n_res,
+                fwdres.display()
+            )));
+        }
+        let fr_model = fr.state.model();
+        for i in 0..n_res {
+            let f = fr_model
+                .outlet_fact(fr_model.outputs[1 + i])
+                .map_err(|e| load(format!("{e:#}")))?;
+            let shape: Vec<usize> = f
+                .shape
+                .as_concrete()
+                .map(|c| c.to_vec())
+                .ok_or_else(|| interface(format!("residual {i} has no concrete shape")))?;
+            model = model
+                .with_input_fact(i, InferenceFact::dt_shape(f.datum_type, shape))
+                .map_err(|e| load(format!("input {i}: {e:#}")))?;
+        }
+        let vshape = [s.batch, s.frames, s.pose_dim];
+        model = model
+            .with_input_fact(n_res, f32::fact(vshape).into())
+            .map_err(|e| load(format!("input v: {e:#}")))?;
+        let typed = model
+            .into_optimized()
+            .map_err(|e| load(format!("optimize: {e:#}")))?;
+        if typed.outputs.len() != 1 {
+            return Err(interface(format!(
+                "graph has {} outputs, expected 1",
+                typed.outputs.len()
+            )));
+        }
+        let of = typed
+            .outlet_fact(typed.outputs[0])
+            .map_err(|e| load(format!("{e:#}")))?;
+        if of.shape.as_concrete() != Some(&vshape[..]) || of.datum_type != f32::datum_type() {
+            return Err(interface(format!(
+                "output is {of:?}, expected f32 {vshape:?}"
+            )));
+        }
+        let plan: Plan = typed
+            .into_runnable()
+            .map_err(|e| load(format!("plan: {e:#}")))?;
+        let state = TypedSimpleState::new(&plan).map_err(|e| load(format!("state: {e:#}")))?;
+        let v = Arc::new(Tensor::zero::<f32>(&vshape).map_err(|e| load(format!("v: {e:#}")))?);
+        Ok(Self {
+            fwdres: fr,
+            bwd: Backward { state, v },
+            kept: TVec::new(),
+            kept_x: vec![0.0; s.motion_len()],
+            kept_t: vec![0; s.batch],
+            kept_action: vec![0; s.batch],
+            kept_hint: vec![0.0; s.hint_len()],
+            kept_mask: vec![0.0; s.mask_len()],
+        })
+    }
+
+    fn keeps(&self, inp: &DenoiserInput<'_>) -> bool {
+        !self.kept.is_empty()
+            && inp.x_t == &self.kept_x[..]
+            && inp.t == &self.kept_t[..]
+            && inp.action == &self.kept_action[..]
+            && inp.hint == &self.kept_hint[..]
+            && inp.mask == &self.kept_mask[..]
+    }
+}
+
+/// The motion prior through tract: forward and forward+VJP graphs at one fixed batch size
+/// (and, when loaded, the VJP split at its residuals).
 #[derive(Debug)]
 pub struct TractDenoiser {
     shape: DenoiserShape,
     fwd: Graph,
     vjp: Graph,
+    split: Option<Split>,
+    use_split: bool,
 }
 
 impl TractDenoiser {
@@ -237,7 +380,33 @@ impl TractDenoiser {
             shape,
             fwd: load_graph(fwd, &shape, false)?,
             vjp: load_graph(vjp, &shape, true)?,
+            split: None,
+            use_split: true,
         })
+    }
+
+    /// Also load the VJP split (`fwdres`, `bwd`), used by `x0_keep` / `vjp_last`.
+    ///
+    /// # Errors
+    /// [`InferError`] naming the file when a graph cannot be loaded or the two do not fit
+    /// together (bwd's inputs must be fwdres's residual outputs plus v).
+    pub fn with_split(mut self, fwdres: &Path, bwd: &Path) -> Result<Self, InferError> {
+        self.split = Some(Split::load(fwdres, bwd, &self.shape)?);
+        Ok(self)
+    }
+
+    /// Whether the VJP split is loaded.
+    pub fn has_split(&self) -> bool {
+        self.split.is_some()
+    }
+
+    /// Use the VJP split when loaded (default) or always the forward+VJP graph (for
+    /// comparisons; the results agree to float rounding).
+    pub fn set_use_split(&mut self, on: bool) {
+        self.use_split = on;
+        if let Some(sp) = &mut self.split {
+            sp.kept.clear();
+        }
     }
 
     /// Load the forward and forward+VJP graphs of a verified [`package::ModelPackage`] at
@@ -247,11 +416,18 @@ impl TractDenoiser {
     /// [`InferError::Package`] when the package lacks a graph at `batch`; otherwise as
     /// [`Self::load`].
     pub fn load_package(pkg: &package::ModelPackage, batch: usize) -> Result<Self, InferError> {
-        Self::load(
+        let d = Self::load(
             pkg.graph(package::GraphKind::Forward, batch)?,
             pkg.graph(package::GraphKind::Vjp, batch)?,
             pkg.shape(batch),
-        )
+        )?;
+        match (
+            pkg.graph(package::GraphKind::FwdRes, batch),
+            pkg.graph(package::GraphKind::Bwd, batch),
+        ) {
+            (Ok(fr), Ok(bw)) => d.with_split(fr, bw),
+            _ => Ok(d),
+        }
     }
 }
 
@@ -281,5 +457,51 @@ impl Denoiser for TractDenoiser {
         let outs = self.vjp.run(input, Some(v))?;
         copy_out(&outs[0], out_x0)?;
         copy_out(&outs[1], out_grad)
+    }
+
+    fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        let Some(sp) = self.split.as_mut().filter(|_| self.use_split) else {
+            return self.x0(input, out);
+        };
+        input.check(&self.shape)?;
+        check_motion_buffer("out", out, &self.shape)?;
+        sp.kept.clear();
+        let mut outs = sp.fwdres.run(input, None)?;
+        copy_out(&outs[0], out)?;
+        outs.remove(0);
+        sp.kept = outs;
+        sp.kept_x.copy_from_slice(input.x_t);
+        sp.kept_t.copy_from_slice(input.t);
+        sp.kept_action.copy_from_slice(input.action);
+        sp.kept_hint.copy_from_slice(input.hint);
+        sp.kept_mask.copy_from_slice(input.mask);
+        Ok(())
+    }
+
+    fn vjp_last(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        scratch_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        let Some(sp) = self
+            .split
+            .as_mut()
+            .filter(|sp| self.use_split && sp.keeps(input))
+        else {
+            return self.x0_vjp(input, v, scratch_x0, out_grad);
+        };
+        check_motion_buffer("v", v, &self.shape)?;
+        check_motion_buffer("out_grad", out_grad, &self.shape)?;
+        fill(&mut sp.bwd.v, v)?;
+        let mut ins: TVec<TValue> = sp.kept.iter().cloned().collect();
+        ins.push(TValue::from_const(sp.bwd.v.clone()));
+        let outs = sp
+            .bwd
+            .state
+            .run(ins)
+            .map_err(|e| backend(format!("{e:#}")))?;
+        copy_out(&outs[0], out_grad)
     }
 }

@@ -23,6 +23,10 @@ pub enum GraphKind {
     Forward,
     /// Forward+VJP graph: `x0_hat` and `J^T v`.
     Vjp,
+    /// The VJP split, forward half: `x0_hat` and the residuals (optional in a package).
+    FwdRes,
+    /// The VJP split, backward half: residuals and v -> `J^T v` (optional in a package).
+    Bwd,
 }
 
 impl GraphKind {
@@ -30,6 +34,8 @@ impl GraphKind {
         match self {
             Self::Forward => "fwd",
             Self::Vjp => "vjp",
+            Self::FwdRes => "fwdres",
+            Self::Bwd => "bwd",
         }
     }
 }
@@ -155,6 +161,8 @@ impl ModelPackage {
             let kind = match g["kind"].as_str() {
                 Some("fwd") => GraphKind::Forward,
                 Some("vjp") => GraphKind::Vjp,
+                Some("fwdres") => GraphKind::FwdRes,
+                Some("bwd") => GraphKind::Bwd,
                 k => return Err(err(&mpath, format!("graphs.{key}: kind {k:?}"))),
             };
             let batch = g["batch"]
