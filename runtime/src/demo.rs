@@ -86,6 +86,17 @@ impl ModelSpec {
             d.join(format!("{n}_schedule.json")),
         ]
     }
+
+    /// The VJP split graphs (`<name>_fwdres_b<B>.onnx`, `<name>_bwd_b<B>.onnx`), when both
+    /// exist: guidance then runs the forward once per iteration instead of twice.
+    pub fn split_files(&self) -> Option<[PathBuf; 2]> {
+        let (d, n, b) = (&self.dir, &self.name, self.batch);
+        let f = [
+            d.join(format!("{n}_fwdres_b{b}.onnx")),
+            d.join(format!("{n}_bwd_b{b}.onnx")),
+        ];
+        f.iter().all(|p| p.is_file()).then_some(f)
+    }
 }
 
 /// Which room to use.
@@ -855,7 +866,11 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     })?;
     let shape = DenoiserShape::dip(opts.model.batch);
     let den = timed(&mut timings, "model load", || {
-        TractDenoiser::load(&files[0], &files[1], shape)
+        let d = TractDenoiser::load(&files[0], &files[1], shape)?;
+        match opts.model.split_files() {
+            Some([fr, bw]) => d.with_split(&fr, &bw),
+            None => Ok(d),
+        }
     })?;
     let prof = Profiler::new(4096);
     let mut den = ProfiledDenoiser::new(den, &prof);

@@ -9,7 +9,9 @@
 //! OPTIONS: --out DIR (out)  --task TEXT (demo)  --models DIR (models/)  --model-name NAME
 //!          (student)  --batch N (1)  --room DIR|FILE|box  --backend auto|cpu|vulkan
 //!          --chunks N (max chunks per sub-task, 3)  --seed N (0)  --voxel M (0.08)
-//!          --guidance dip|mu|none  --frames N (filmstrip frames, 6)
+//!          --guidance dip|mu|none  --guidance-scale S (1, times the step-mass match)
+//!          --guidance-k K (iterations per step, 2)  --no-mass-match  --frames N (filmstrip
+//!          frames, 6)
 //! ```
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,7 +25,8 @@ use dip_runtime::gpu::{BackendChoice, BackendKind};
 const USAGE: &str = "usage: dip <demo|run|body-preview> [options]
   dip demo [--task TEXT] [--out DIR] [--models DIR] [--model-name NAME] [--batch N]
            [--room DIR|FILE|box] [--backend auto|cpu|vulkan] [--chunks N] [--seed N]
-           [--voxel M] [--guidance dip|mu|none] [--frames N]
+           [--voxel M] [--guidance dip|mu|none] [--guidance-scale S] [--guidance-k K]
+           [--no-mass-match] [--frames N]
   dip run --room DIR|FILE --task FILE [same options]
   dip body-preview [--out DIR]";
 
@@ -36,6 +39,7 @@ fn parse_opts(args: &[String], task_is_file: bool) -> Result<DemoOptions> {
     let mut o = DemoOptions::default();
     let mut room_given = false;
     let mut task_given = false;
+    let (mut g_scale, mut g_k, mut g_match) = (None, None, true);
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -100,6 +104,23 @@ fn parse_opts(args: &[String], task_is_file: bool) -> Result<DemoOptions> {
                     v => bail!("--guidance {v:?}: expected dip, mu or none"),
                 }
             }
+            "--guidance-scale" => {
+                let v: f32 = value(&mut it, a)?
+                    .parse()
+                    .context("--guidance-scale needs a number")?;
+                if !(v.is_finite() && v >= 0.0) {
+                    bail!("--guidance-scale must be a finite number >= 0");
+                }
+                g_scale = Some(v);
+            }
+            "--guidance-k" => {
+                g_k = Some(
+                    value(&mut it, a)?
+                        .parse()
+                        .context("--guidance-k needs a whole number")?,
+                );
+            }
+            "--no-mass-match" => g_match = false,
             "--frames" => {
                 o.film_frames = value(&mut it, a)?
                     .parse()
@@ -111,6 +132,13 @@ fn parse_opts(args: &[String], task_is_file: bool) -> Result<DemoOptions> {
     if task_is_file && !(room_given && task_given) {
         bail!("dip run needs --room DIR|FILE and --task FILE\n{USAGE}");
     }
+    if let Some(v) = g_scale {
+        o.guidance.scale = v;
+    }
+    if let Some(k) = g_k {
+        o.guidance.iterations = k;
+    }
+    o.guidance.match_mass = g_match;
     Ok(o)
 }
 
@@ -121,6 +149,17 @@ fn demo(opts: &DemoOptions) -> Result<()> {
         opts.model.dir.display(),
         opts.model.name,
         opts.model.batch
+    );
+    println!(
+        "guidance: {:?}, K = {}, scale {} ({})",
+        opts.guidance.mode,
+        opts.guidance.iterations,
+        opts.guidance.scale,
+        if opts.guidance.match_mass {
+            "times the step-mass match"
+        } else {
+            "no step-mass match"
+        }
     );
     let r = run_demo(opts)?;
     if let Some(note) = &r.backend_note {
