@@ -6,6 +6,9 @@
 //! dip run --room DIR|FILE --task FILE [OPTIONS]   a task file in another room
 //! dip body-preview [--out DIR]             body rest pose and a posed frame: PNGs and a glTF
 //!
+//! demo and run write into --out: dip_demo.glb (room + skinned body), dip_demo.bvh (the
+//! motion, Y up, cm) and dip_demo_filmstrip.png.
+//!
 //! OPTIONS: --out DIR (out)  --task TEXT (demo)  --models DIR (models/)  --model-name NAME
 //!          (student)  --batch N (1)  --room DIR|FILE|box  --backend auto|cpu|vulkan
 //!          --chunks N (max chunks per sub-task, 3)  --seed N (0)  --voxel M (0.08)
@@ -195,6 +198,20 @@ fn demo(opts: &DemoOptions) -> Result<()> {
     print!("{}", r.profile);
     println!("\nwrote {}", r.glb.display());
     println!("wrote {}", r.png.display());
+    // The motion alone, for animation tools (Y up, centimetres; src/mocap/bvh_write.rs).
+    let bvh = r.glb.with_extension("bvh");
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(&bvh).with_context(|| format!("{}: cannot create", bvh.display()))?,
+    );
+    dip::mocap::bvh_write::write_bvh(
+        dip::body::BodyModel::embedded(),
+        &r.output.poses,
+        r.output.fps,
+        &mut f,
+    )
+    .with_context(|| format!("{}", bvh.display()))?;
+    std::io::Write::flush(&mut f).with_context(|| format!("{}", bvh.display()))?;
+    println!("wrote {}", bvh.display());
     Ok(())
 }
 
