@@ -5,6 +5,8 @@
 //!                                          in the default room with the shipped student model
 //! dip run --room DIR|FILE --task FILE [OPTIONS]   a task file in another room
 //! dip body-preview [--out DIR]             body rest pose and a posed frame: PNGs and a glTF
+//! dip profile [OPTIONS]                    the live pose stream on a short workload: per-stage
+//!                                          latency table, Chrome trace, PNG histogram
 //!
 //! OPTIONS: --out DIR (out)  --task TEXT (demo)  --models DIR (models/)  --model-name NAME
 //!          (student)  --batch N (1)  --room DIR|FILE|box  --backend auto|cpu|vulkan
@@ -19,13 +21,17 @@ use dip::diffusion::guidance::GuidanceConfig;
 use dip::task::{format_task, parse_task_file};
 use dip_runtime::demo::{DemoOptions, RoomSource, chunk_stage_table, run_demo, summary_table};
 use dip_runtime::gpu::{BackendChoice, BackendKind};
+use dip_runtime::profile::cmd::{ProfileOptions, run_profile};
 
-const USAGE: &str = "usage: dip <demo|run|body-preview> [options]
+const USAGE: &str = "usage: dip <demo|run|profile|body-preview> [options]
   dip demo [--task TEXT] [--out DIR] [--models DIR] [--model-name NAME] [--batch N]
            [--room DIR|FILE|box] [--backend auto|cpu|vulkan] [--chunks N] [--seed N]
            [--voxel M] [--guidance dip|mu|none] [--frames N]
   dip run --room DIR|FILE --task FILE [same options]
-  dip body-preview [--out DIR]";
+  dip body-preview [--out DIR]
+  dip profile [--chunks N (in all, 4)] [--sub-chunks N (per sub-task, 3)] [--hz F (90)]
+              [--preempt TEXT (walk to bed) | --no-preempt] [--preempt-after S (1.0)]
+              [--max-seconds S (300)] [demo options but --chunks and --frames]";
 
 fn value<'a>(it: &mut impl Iterator<Item = &'a String>, flag: &str) -> Result<&'a String> {
     it.next()
@@ -167,6 +173,17 @@ fn run() -> Result<()> {
     match cmd.as_str() {
         "demo" => demo(&parse_opts(&args[1..], false)?),
         "run" => demo(&parse_opts(&args[1..], true)?),
+        "profile" => {
+            let (mut p, rest) = ProfileOptions::parse_extra(&args[1..])
+                .map_err(|e| anyhow::anyhow!("{e}\n{USAGE}"))?;
+            p.demo = parse_opts(&rest, false)?;
+            println!(
+                "dip profile: task \"{}\", {} chunks, pose_at at {} Hz",
+                p.demo.task, p.chunks, p.display_hz
+            );
+            print!("{}", run_profile(&p)?.render());
+            Ok(())
+        }
         "body-preview" => {
             let mut out = PathBuf::from("out");
             let mut it = args[1..].iter();

@@ -529,3 +529,6 @@ impl fmt::Display for Report {
 
 #[cfg(test)]
 mod tests;
+
+pub mod cmd;
+pub mod live;
