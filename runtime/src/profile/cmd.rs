@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use dip::body::BodyModel;
 use dip::diffusion::denoiser::DenoiserShape;
-use dip::diffusion::schedule::load_schedule_json;
+use dip::diffusion::schedule::{Normalizer, Schedule, load_schedule_json};
 use dip::motion::pose::{FPS, POSE_DIM};
 use dip::scene::mesh::Aabb3;
 use dip::scene::sdf::GridSpec;
@@ -31,7 +31,7 @@ use super::live::{
     Submitted, drive,
 };
 use super::{Profiler, Report, Stage, Unit};
-use crate::demo::{DemoError, DemoOptions, ProfiledDenoiser, SDF_BAND, load_room};
+use crate::demo::{DemoError, DemoOptions, DemoRoom, ProfiledDenoiser, SDF_BAND, load_room};
 use crate::gpu::{BackendChoice, BackendKind, SceneCompute};
 use crate::infer::TractDenoiser;
 use crate::plot::{Canvas, PlotError, Series, histogram};
@@ -280,10 +280,15 @@ impl ProfileReport {
         for (name, d) in &self.setup {
             let _ = writeln!(s, "  {name:<16} {:>9.1} ms", d.as_secs_f64() * 1e3);
         }
-        let _ = writeln!(s, "\nchunks ({}):", self.chunks.len());
         let _ = writeln!(
             s,
-            "  {:>5} {:>5} {:<20} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7}",
+            "\nchunks ({}; made = request to ready; lead = start - ready; resolve, setup, run, \
+             metrics in ms, run includes metrics):",
+            self.chunks.len()
+        );
+        let _ = writeln!(
+            s,
+            "  {:>5} {:>5} {:<20} {:>8} {:>8} {:>9} {:>9} {:>6} {:>7} {:>8} {:>7} {:>8} {:>8}",
             "epoch",
             "index",
             "sub-task",
@@ -292,12 +297,16 @@ impl ProfileReport {
             "made ms",
             "lead s",
             "frames",
-            "reached"
+            "reached",
+            "resolve",
+            "setup",
+            "run",
+            "metrics"
         );
         for c in &self.chunks {
             let _ = writeln!(
                 s,
-                "  {:>5} {:>5} {:<20} {:>8.3} {:>8.3} {:>9.1} {:>9.3} {:>8} {:>7}",
+                "  {:>5} {:>5} {:<20} {:>8.3} {:>8.3} {:>9.1} {:>9.3} {:>6} {:>7} {:>8.1} {:>7.1} {:>8.1} {:>8.1}",
                 c.epoch,
                 c.index,
                 c.subtask,
@@ -306,7 +315,11 @@ impl ProfileReport {
                 (c.ready - c.requested) * 1e3,
                 c.start - c.ready,
                 c.new_frames,
-                if c.reached { "yes" } else { "no" }
+                if c.reached { "yes" } else { "no" },
+                ms(c.resolve_time),
+                ms(c.setup_time),
+                ms(c.horizon_time),
+                ms(c.metrics_time),
             );
         }
         let t = self.throughput();
@@ -380,6 +393,10 @@ impl ProfileReport {
     }
 }
 
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
 fn timed<R>(
     log: &mut Vec<(&'static str, Duration)>,
     name: &'static str,
@@ -398,12 +415,31 @@ fn parse(text: &str) -> Result<Vec<SubTask>, DemoError> {
     })
 }
 
-/// Runs `dip profile` (see the module docs).
+/// What the live pipeline needs, set up as `dip demo` does it.
+#[derive(Debug)]
+pub struct Prepared {
+    /// The room.
+    pub room: DemoRoom,
+    /// Its SDF on the scene backend.
+    pub field: SceneCompute,
+    /// The sampler's schedule.
+    pub sched: Schedule,
+    /// The motion normalisation.
+    pub norm: Normalizer,
+    /// The prior.
+    pub den: TractDenoiser,
+    /// Why the backend differs from the one asked for, if it does.
+    pub backend_note: Option<String>,
+    /// Wall time of each setup stage.
+    pub setup: Vec<(&'static str, Duration)>,
+}
+
+/// Loads the room, bakes its SDF (Vulkan when asked or available, the CPU path on `Auto`
+/// when the device fails), loads the schedule and the prior's graphs.
 ///
 /// # Errors
-/// Any [`ProfileError`]: setup as the demo's, a bad preempting command, an unwritable output.
-pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError> {
-    let d = &opts.demo;
+/// As `dip demo`'s setup: missing model files (a clear message), room, backend, graphs.
+pub fn prepare(d: &DemoOptions) -> Result<Prepared, DemoError> {
     let mut setup = Vec::new();
     let files = d.model.files();
     let missing: Vec<PathBuf> = files.iter().filter(|p| !p.is_file()).cloned().collect();
@@ -412,20 +448,8 @@ pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError>
             dir: d.model.dir.clone(),
             name: d.model.name.clone(),
             missing,
-        }
-        .into());
+        });
     }
-    let tasks = parse(&d.task)?;
-    let preempt = match &opts.preempt {
-        Some(text) => Some((
-            text.clone(),
-            parse_task(text).map_err(|source| ProfileError::Preempt {
-                text: text.clone(),
-                source,
-            })?,
-        )),
-        None => None,
-    };
     let room = timed(&mut setup, "room load", || load_room(&d.room))?;
     let aabb = room
         .scene
@@ -452,18 +476,52 @@ pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError>
             }
             r => r,
         }
-    })
-    .map_err(DemoError::from)?;
-    let backend = field.kind().clone();
+    })?;
     let (sched, norm) = timed(&mut setup, "schedule load", || {
         load_schedule_json(&files[2])
-    })
-    .map_err(DemoError::from)?;
+    })?;
     let shape = DenoiserShape::dip(d.model.batch);
     let den = timed(&mut setup, "model load", || {
         TractDenoiser::load(&files[0], &files[1], shape)
+    })?;
+    Ok(Prepared {
+        room,
+        field,
+        sched,
+        norm,
+        den,
+        backend_note,
+        setup,
     })
-    .map_err(DemoError::from)?;
+}
+
+/// Runs `dip profile` (see the module docs).
+///
+/// # Errors
+/// Any [`ProfileError`]: setup as the demo's, a bad preempting command, an unwritable output.
+pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError> {
+    let d = &opts.demo;
+    let tasks = parse(&d.task)?;
+    let preempt = match &opts.preempt {
+        Some(text) => Some((
+            text.clone(),
+            parse_task(text).map_err(|source| ProfileError::Preempt {
+                text: text.clone(),
+                source,
+            })?,
+        )),
+        None => None,
+    };
+    let Prepared {
+        room,
+        field,
+        sched,
+        norm,
+        den,
+        backend_note,
+        setup,
+    } = prepare(d)?;
+    let backend = field.kind().clone();
     let room_info = (room.name.clone(), room.faces.len());
 
     let prof = Profiler::new(1 << 15);
