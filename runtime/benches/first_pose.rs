@@ -16,8 +16,8 @@
 //!   runs). The split per command: goal resolution, `Horizon` setup, `Horizon::run` (of
 //!   which the per-chunk metrics), queueing.
 //! - throughput: seconds of new motion per second of chunk production (request to ready);
-//!   >= 1 keeps up with real time. After the last command, the producer keeps making chunks
-//!   of it until the budget (`DIP_BENCH_EXTRA`, 4 chunks) is spent.
+//!   >= 1 keeps up with real time. After the last command, the producer makes
+//!   `DIP_BENCH_EXTRA` (4) more chunks of it.
 //! - pose_at: every call timed alone (`Instant` pairs), exact percentiles, while the worker
 //!   runs tract on the other core(s).
 //!
@@ -154,7 +154,7 @@ fn main() {
         &start,
         LiveConfig {
             horizon: hcfg,
-            chunk_budget: n_commands * (LIVE_QUEUE + 2) + extra,
+            chunk_budget: usize::MAX,
         },
         &prof,
         &commands,
@@ -200,11 +200,11 @@ fn main() {
             // Let the producer queue motion ahead, then preempt it.
             poll(&mut |_| false, hold);
         }
-        // Throughput: the last command keeps going until the budget is spent.
+        // Throughput: the last command keeps going for `extra` more chunks.
+        let target = status.made() + extra as u64;
         let last = commands.current();
-        let limit = 600.0;
         let t0 = clock.now();
-        while status.done_epoch() != last && clock.now() - t0 < limit {
+        while status.made() < target && status.done_epoch() != last && clock.now() - t0 < 600.0 {
             poll(&mut |_| false, 0.05);
         }
         status.stop();
@@ -284,10 +284,12 @@ fn main() {
     );
     let st = stream.stats();
     println!(
-        "stream: {} switches, {} stale chunks dropped, {} rejected; wall {:.1} s",
+        "stream: {} switches, {} stale chunks dropped, {} rejected, {} chunks abandoned in the \
+         making; wall {:.1} s",
         st.switches,
         st.dropped_stale,
         st.rejected_non_finite,
+        source.abandoned,
         wall.as_secs_f64()
     );
     for e in &source.errors {
@@ -311,6 +313,7 @@ fn main() {
             "real_time_factor": rtf,
             "pose_at_us": {"calls": pf.len(), "p50": p50, "p99": p99, "p999": p999},
             "stale_dropped": st.dropped_stale,
+            "abandoned": source.abandoned,
         });
         let path = PathBuf::from(dir).join("first_pose.json");
         match std::fs::write(&path, serde_json::to_string_pretty(&j).unwrap_or_default()) {

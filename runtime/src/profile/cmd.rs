@@ -210,6 +210,8 @@ pub struct ProfileReport {
     pub timed_out: bool,
     /// Producer errors (messages).
     pub errors: Vec<String>,
+    /// Chunks abandoned part-way because a newer command came.
+    pub abandoned: usize,
     /// The Chrome trace written.
     pub trace: PathBuf,
     /// The histogram PNG written.
@@ -366,11 +368,12 @@ impl ProfileReport {
         let _ = writeln!(
             s,
             "\nstream: {n} display frames in {:.2} s ({hold} holding, {late} late), {} switches, \
-             {} stale chunks dropped, {} rejected{}",
+             {} stale chunks dropped, {} rejected, {} abandoned in the making{}",
             self.wall.as_secs_f64(),
             self.stream.switches,
             self.stream.dropped_stale,
             self.stream.rejected_non_finite,
+            self.abandoned,
             if self.timed_out {
                 "; STOPPED at --max-seconds"
             } else {
@@ -654,6 +657,7 @@ pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError>
         wall,
         timed_out: display.timed_out,
         errors: std::mem::take(&mut source.errors),
+        abandoned: source.abandoned,
         trace,
         histogram: hist,
     })

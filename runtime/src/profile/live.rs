@@ -27,6 +27,9 @@
 //!   tail's first frame: it is in the past when it arrives, so `pose_at` shows it at once,
 //!   blending in from the displayed pose (the stream's blend window).
 //!
+//! A chunk being made when a newer command comes is abandoned at its next denoiser call
+//! (the time to first pose then does not wait for a chunk nobody will see).
+//!
 //! Sub-tasks advance when [`Horizon::run`] reports the goal reached, or after
 //! `max_chunks` chunks (a failure, recorded). The profiler gets every denoiser and VJP call
 //! ([`ProfiledDenoiser`]), every reward SDF dispatch ([`ProfiledField`]), the blend and chunk
@@ -40,7 +43,7 @@ use std::time::{Duration, Instant};
 use dip::body::BodyModel;
 use dip::body::fk::{FkGrad, FkState};
 use dip::body::skeleton::{NUM_JOINTS, joint};
-use dip::diffusion::denoiser::Denoiser;
+use dip::diffusion::denoiser::{Denoiser, DenoiserError, DenoiserInput, DenoiserShape};
 use dip::diffusion::schedule::{Normalizer, Schedule};
 use dip::motion::pose::{self, FPS, POSE_DIM};
 use dip::reward::field::SceneField;
@@ -67,6 +70,8 @@ pub const CODE_RESOLVE: u32 = 2;
 pub const CODE_HORIZON: u32 = 3;
 /// Error code: the chunk budget is spent.
 pub const CODE_BUDGET: u32 = 4;
+/// Error code: the chunk was abandoned because a newer command came (not a failure).
+pub const CODE_PREEMPTED: u32 = 5;
 
 /// Frames of motion history kept (older frames are never shown again).
 const HISTORY_KEEP: usize = (LIVE_QUEUE + 1) * CHUNK_FRAMES;
@@ -190,6 +195,50 @@ impl<F: SceneField + ?Sized> SceneField for ProfiledField<'_, F> {
 
 fn ns(d: Duration) -> u64 {
     u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// A denoiser that refuses to run once a newer command exists, so a chunk being made for a
+/// preempted command stops at its next denoiser call instead of running to the end.
+#[derive(Debug)]
+struct Preemptible<'a, D> {
+    inner: ProfiledDenoiser<'a, D>,
+    epoch: CommandEpoch,
+    producing: u64,
+    aborted: bool,
+}
+
+impl<D: Denoiser> Preemptible<'_, D> {
+    fn check(&mut self) -> Result<(), DenoiserError> {
+        if self.epoch.current() != self.producing {
+            self.aborted = true;
+            return Err(DenoiserError::Backend(
+                "preempted by a newer command".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl<D: Denoiser> Denoiser for Preemptible<'_, D> {
+    fn shape(&self) -> DenoiserShape {
+        self.inner.shape()
+    }
+
+    fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        self.check()?;
+        self.inner.x0(input, out)
+    }
+
+    fn x0_vjp(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        out_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        self.check()?;
+        self.inner.x0_vjp(input, v, out_x0, out_grad)
+    }
 }
 
 /// FK and its VJP of a clip as one reward call runs them (joints, 67 markers, feet, backprop),
@@ -336,7 +385,7 @@ struct Active {
 /// The long-horizon producer of a live pose stream (see the module docs).
 #[derive(Debug)]
 pub struct LiveSource<'a, D, F: ?Sized> {
-    den: ProfiledDenoiser<'a, D>,
+    den: Preemptible<'a, D>,
     sched: &'a Schedule,
     norm: &'a Normalizer,
     field: ProfiledField<'a, F>,
@@ -359,6 +408,8 @@ pub struct LiveSource<'a, D, F: ?Sized> {
     pub subtasks: Vec<LiveSubTask>,
     /// Errors (the error queue carries only their codes).
     pub errors: Vec<String>,
+    /// Chunks abandoned part-way because a newer command came.
+    pub abandoned: usize,
     /// `(epoch, submitted, ready)`: stream times of each command's submission and of its
     /// first chunk being ready to queue.
     pub first_chunks: Vec<(u64, f64, f64)>,
@@ -368,6 +419,7 @@ pub struct LiveSource<'a, D, F: ?Sized> {
 #[derive(Debug, Default)]
 pub struct LiveStatus {
     done_epoch: AtomicU64,
+    made: AtomicU64,
     stop: AtomicBool,
 }
 
@@ -375,6 +427,11 @@ impl LiveStatus {
     /// The latest epoch the producer has finished (all sub-tasks made, failed, or budget spent).
     pub fn done_epoch(&self) -> u64 {
         self.done_epoch.load(Ordering::Acquire)
+    }
+
+    /// Chunks made so far (queued or abandoned by the stream, not those abandoned in the making).
+    pub fn made(&self) -> u64 {
+        self.made.load(Ordering::Acquire)
     }
 
     /// Asks [`drive`] to return.
@@ -411,7 +468,12 @@ impl<'a, D: Denoiser, F: SceneField + ?Sized> LiveSource<'a, D, F> {
         }
         let fk = FkTimer::new(body).map_err(|e| e.to_string())?;
         Ok(Self {
-            den,
+            den: Preemptible {
+                inner: den,
+                epoch: commands.epoch.clone(),
+                producing: 0,
+                aborted: false,
+            },
             sched,
             norm,
             field: ProfiledField::new(field),
@@ -431,6 +493,7 @@ impl<'a, D: Denoiser, F: SceneField + ?Sized> LiveSource<'a, D, F> {
             chunks: Vec::new(),
             subtasks: Vec::new(),
             errors: Vec::new(),
+            abandoned: 0,
             first_chunks: Vec::new(),
         })
     }
@@ -585,6 +648,8 @@ impl<D: Denoiser + Send, F: SceneField + Sync + ?Sized> ChunkSource for LiveSour
             CODE_HORIZON
         })?;
         let setup_time = t_new.elapsed();
+        self.den.producing = req.epoch;
+        self.den.aborted = false;
         let t_run = Instant::now();
         let run = horizon.run(
             &mut self.den,
@@ -597,6 +662,12 @@ impl<D: Denoiser + Send, F: SceneField + Sync + ?Sized> ChunkSource for LiveSour
         let horizon_time = t_run.elapsed();
         let out = match run {
             Ok(o) => o,
+            Err(_) if self.den.aborted => {
+                // A newer command came: the next request starts it.
+                self.field.finish(self.prof, usize::MAX);
+                self.abandoned += 1;
+                return Err(CODE_PREEMPTED);
+            }
             Err(e) => {
                 self.field.finish(self.prof, usize::MAX);
                 self.errors
@@ -719,7 +790,9 @@ pub fn drive<D, F, const N: usize>(
     while !status.stop.load(Ordering::Acquire) {
         let latest = producer.epoch();
         if source.has_work(latest) {
-            if !producer.step(source, clock) {
+            let ok = producer.step(source, clock);
+            status.made.store(source.made as u64, Ordering::Release);
+            if !ok {
                 std::thread::sleep(Duration::from_millis(1));
             }
         } else {
