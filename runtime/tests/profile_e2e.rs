@@ -152,14 +152,21 @@ fn a_preempting_command_is_shown_after_the_first_and_drops_queued_motion() {
     assert_eq!((a.epoch, b.epoch), (1, 2));
     assert!(b.submitted > a.submitted);
     assert!(b.first_ready.is_some() && b.first_shown.is_some());
-    // The new command's first chunk starts at (or before) its submission: it is shown at once.
+    // The new command's first chunk starts at (or before) the time it was asked for (its
+    // tail is the motion shown then): it is in the past when ready, so it is shown at once.
     let first_b = r
         .chunks
         .iter()
         .find(|c| c.epoch == 2)
         .expect("a chunk of command 2");
     assert_eq!(first_b.index, 0);
-    assert!(first_b.start <= b.submitted + 1e-9, "{first_b:?} vs {b:?}");
+    assert!(first_b.requested >= b.submitted, "{first_b:?} vs {b:?}");
+    assert!(first_b.start <= first_b.requested + 1e-9, "{first_b:?}");
+    let (ready, shown) = (
+        b.first_ready.unwrap_or(f64::NAN),
+        b.first_shown.unwrap_or(f64::NAN),
+    );
+    assert!(shown >= ready && shown - ready < 0.25, "{b:?}");
     // Motion of command 1 queued before the preemption for later than it is dropped.
     let queued_for_later = r
         .chunks
