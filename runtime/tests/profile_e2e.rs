@@ -140,7 +140,7 @@ fn profile_of_one_chunk_prints_the_stage_table_and_writes_trace_and_histogram() 
 #[test]
 fn a_preempting_command_is_shown_after_the_first_and_drops_queued_motion() {
     let out = out_dir("preempt");
-    let mut o = opts(5, Some("walk to bed"), out.clone());
+    let mut o = opts(3, Some("walk to bed"), out.clone());
     o.demo.max_chunks = 3;
     o.preempt_after = 1.5;
     let r = run_profile(&o).expect("profile runs");
