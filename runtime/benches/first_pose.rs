@@ -16,8 +16,8 @@
 //!   runs). The split per command: goal resolution, `Horizon` setup, `Horizon::run` (of
 //!   which the per-chunk metrics), queueing.
 //! - throughput: seconds of new motion per second of chunk production (request to ready);
-//!   >= 1 keeps up with real time. After the last command, the producer makes
-//!   `DIP_BENCH_EXTRA` (4) more chunks of it.
+//!   a factor of 1 or more keeps up with real time. After the last command, the producer
+//!   makes `DIP_BENCH_EXTRA` (4) more chunks of it.
 //! - pose_at: every call timed alone (`Instant` pairs), exact percentiles, while the worker
 //!   runs tract on the other core(s).
 //!

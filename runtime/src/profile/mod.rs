@@ -7,6 +7,8 @@
 //!   torn reads), written out as a Chrome trace (`chrome://tracing`, Perfetto): complete
 //!   events `"ph":"X"` with `ts`/`dur` in microseconds.
 //! - [`Profiler::report`] gives p50/p95/p99/max/mean per stage; its `Display` is a table.
+//! - [`live`]: the pose stream fed live by the long-horizon producer (worker thread, commands,
+//!   preemption); [`cmd`]: `dip profile` on top of it (table, Chrome trace, PNG histogram).
 
 use std::cell::Cell;
 use std::fmt;
