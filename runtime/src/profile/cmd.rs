@@ -839,3 +839,50 @@ pub fn histogram_png(prof: &Profiler) -> Canvas {
     }
     c
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn profile_options_are_taken_out_and_the_rest_passed_on() {
+        let (o, rest) = ProfileOptions::parse_extra(&args(&[
+            "--chunks",
+            "7",
+            "--hz",
+            "72",
+            "--room",
+            "box",
+            "--sub-chunks",
+            "2",
+            "--no-preempt",
+        ]))
+        .expect("parses");
+        assert_eq!((o.chunks, o.display_hz, o.preempt), (7, 72.0, None));
+        assert_eq!(rest, args(&["--room", "box", "--chunks", "2"]));
+        let (o, _) =
+            ProfileOptions::parse_extra(&args(&["--preempt", "sit on sofa"])).expect("parses");
+        assert_eq!(o.preempt.as_deref(), Some("sit on sofa"));
+    }
+
+    #[test]
+    fn malformed_profile_options_name_the_option() {
+        for (bad, flag) in [
+            (&["--chunks", "0"][..], "--chunks"),
+            (&["--chunks", "x"][..], "--chunks"),
+            (&["--hz"][..], "--hz"),
+            (&["--hz", "0"][..], "--hz"),
+            (&["--preempt"][..], "--preempt"),
+            (&["--preempt-after", "-1"][..], "--preempt-after"),
+            (&["--max-seconds", "nan"][..], "--max-seconds"),
+            (&["--sub-chunks", "two"][..], "--sub-chunks"),
+        ] {
+            let e = ProfileOptions::parse_extra(&args(bad)).expect_err("rejected");
+            assert!(e.contains(flag), "{bad:?}: {e}");
+        }
+    }
+}
