@@ -33,7 +33,8 @@
 //! Sub-tasks advance when [`Horizon::run`] reports the goal reached, or after
 //! `max_chunks` chunks (a failure, recorded). The profiler gets every denoiser and VJP call
 //! ([`ProfiledDenoiser`]), every reward SDF dispatch ([`ProfiledField`]), the blend and chunk
-//! times, and one FK+VJP of each chunk's poses timed alone (as one reward call runs it).
+//! times, and one FK+VJP of each chunk's poses timed alone (as one reward call runs it),
+//! after the chunk is queued.
 
 use std::cell::RefCell;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -401,6 +402,8 @@ pub struct LiveSource<'a, D, F: ?Sized> {
     made: usize,
     last_production: f64,
     fk: FkTimer,
+    /// Frames at the end of the history whose FK timing is still to run (after queueing).
+    fk_pending: usize,
     rest_pelvis: Vec3,
     /// Chunks made, in order.
     pub chunks: Vec<LiveChunk>,
@@ -489,6 +492,7 @@ impl<'a, D: Denoiser, F: SceneField + ?Sized> LiveSource<'a, D, F> {
             made: 0,
             last_production: 0.0,
             fk,
+            fk_pending: 0,
             rest_pelvis: body.rest_joints[joint::PELVIS],
             chunks: Vec::new(),
             subtasks: Vec::new(),
@@ -506,6 +510,16 @@ impl<'a, D: Denoiser, F: SceneField + ?Sized> LiveSource<'a, D, F> {
         match &self.active {
             Some(a) if a.epoch == latest => a.si < a.tasks.len(),
             _ => true,
+        }
+    }
+
+    /// Times FK+VJP of the chunk made last ([`Stage::Fk`]), once; [`drive`] calls it after
+    /// the chunk is queued, so the measurement does not delay the chunk.
+    pub fn time_fk_of_last_chunk(&mut self) {
+        let k = std::mem::take(&mut self.fk_pending).min(self.frames());
+        if k > 0 {
+            let n = self.frames();
+            self.fk.run(&self.hist[(n - k) * POSE_DIM..], self.prof);
         }
     }
 
@@ -699,7 +713,7 @@ impl<D: Denoiser + Send, F: SceneField + Sync + ?Sized> ChunkSource for LiveSour
         );
         // The metrics call the field once per new frame after sampling.
         let reward_dispatches = self.field.finish(self.prof, sub.frames);
-        self.fk.run(&out.poses, self.prof);
+        self.fk_pending = keep;
 
         self.hist.truncate(first * POSE_DIM);
         self.hist.extend_from_slice(&out.poses);
@@ -792,7 +806,9 @@ pub fn drive<D, F, const N: usize>(
         if source.has_work(latest) {
             let ok = producer.step(source, clock);
             status.made.store(source.made as u64, Ordering::Release);
-            if !ok {
+            if ok {
+                source.time_fk_of_last_chunk();
+            } else {
                 std::thread::sleep(Duration::from_millis(1));
             }
         } else {
