@@ -97,6 +97,19 @@ impl ModelSpec {
         ];
         f.iter().all(|p| p.is_file()).then_some(f)
     }
+
+    /// Loads the forward and forward+VJP graphs, and the VJP split when present.
+    ///
+    /// # Errors
+    /// [`crate::infer::InferError`] naming the graph file that failed.
+    pub fn load(&self) -> Result<TractDenoiser, crate::infer::InferError> {
+        let [fwd, vjp, _] = self.files();
+        let d = TractDenoiser::load(&fwd, &vjp, DenoiserShape::dip(self.batch))?;
+        match self.split_files() {
+            Some([fr, bw]) => d.with_split(&fr, &bw),
+            None => Ok(d),
+        }
+    }
 }
 
 /// Which room to use.
@@ -864,14 +877,7 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let (sched, norm) = timed(&mut timings, "schedule load", || {
         load_schedule_json(&files[2])
     })?;
-    let shape = DenoiserShape::dip(opts.model.batch);
-    let den = timed(&mut timings, "model load", || {
-        let d = TractDenoiser::load(&files[0], &files[1], shape)?;
-        match opts.model.split_files() {
-            Some([fr, bw]) => d.with_split(&fr, &bw),
-            None => Ok(d),
-        }
-    })?;
+    let den = timed(&mut timings, "model load", || opts.model.load())?;
     let prof = Profiler::new(4096);
     let mut den = ProfiledDenoiser::new(den, &prof);
     let body = BodyModel::embedded();

@@ -17,7 +17,6 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use dip::body::BodyModel;
-use dip::diffusion::denoiser::DenoiserShape;
 use dip::diffusion::schedule::{Normalizer, Schedule, load_schedule_json};
 use dip::motion::pose::{FPS, POSE_DIM};
 use dip::scene::mesh::Aabb3;
@@ -483,10 +482,7 @@ pub fn prepare(d: &DemoOptions) -> Result<Prepared, DemoError> {
     let (sched, norm) = timed(&mut setup, "schedule load", || {
         load_schedule_json(&files[2])
     })?;
-    let shape = DenoiserShape::dip(d.model.batch);
-    let den = timed(&mut setup, "model load", || {
-        TractDenoiser::load(&files[0], &files[1], shape)
-    })?;
+    let den = timed(&mut setup, "model load", || d.model.load())?;
     Ok(Prepared {
         room,
         field,
