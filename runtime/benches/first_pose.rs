@@ -13,7 +13,8 @@
 //! - first pose: from `LiveCommands::submit` to the first `pose_at` call that returns the new
 //!   command's motion (the stream shows a new command's chunk as soon as it is queued: its
 //!   start time is the submission time). Command 1 is reported apart (cold: tract's first
-//!   runs). The split per command: goal resolution, `Horizon` setup, `Horizon::run` (of
+//!   runs). `DIP_BENCH_FIRST_K` sets the guidance iterations of each command's first chunk
+//!   (default 1, `full` for the horizon's own). The split per command: goal resolution, `Horizon` setup, `Horizon::run` (of
 //!   which the per-chunk metrics), queueing.
 //! - throughput: seconds of new motion per second of chunk production (request to ready);
 //!   a factor of 1 or more keeps up with real time. After the last command, the producer
@@ -155,6 +156,16 @@ fn main() {
         LiveConfig {
             horizon: hcfg,
             chunk_budget: usize::MAX,
+            // DIP_BENCH_FIRST_K: guidance iterations of a command's first chunk ("full": the
+            // horizon's own, i.e. no fast first chunk).
+            first_chunk_iterations: match std::env::var("DIP_BENCH_FIRST_K").as_deref() {
+                Ok("full") => None,
+                Ok(v) => Some(
+                    v.parse()
+                        .expect("DIP_BENCH_FIRST_K: a whole number or full"),
+                ),
+                Err(_) => LiveConfig::default().first_chunk_iterations,
+            },
         },
         &prof,
         &commands,

@@ -131,6 +131,10 @@ pub struct HorizonConfig {
     pub weights: [RewardWeights; 3],
     /// Seed of the sampler's noise (same seed, same motion).
     pub seed: u64,
+    /// Compute the per-sub-task contact and penetration metrics (whole-body SDF over every
+    /// frame: 30-190 ms a chunk here). A live producer turns them off: the records then
+    /// hold NaN for those three and the pose is ready that much sooner.
+    pub metrics: bool,
 }
 
 impl Default for HorizonConfig {
@@ -146,6 +150,7 @@ impl Default for HorizonConfig {
             guidance: GuidanceConfig::dip(),
             weights: Action::ALL.map(RewardWeights::for_action),
             seed: 0,
+            metrics: true,
         }
     }
 }
@@ -674,8 +679,11 @@ impl Horizon {
             }));
             let t_m = Instant::now();
             let end = poses.len() / POSE_DIM;
-            let (contact, pen_mean, pen_max) =
-                self.metrics(&poses[start_frame * POSE_DIM..], scene, &mut st);
+            let (contact, pen_mean, pen_max) = if self.cfg.metrics {
+                self.metrics(&poses[start_frame * POSE_DIM..], scene, &mut st)
+            } else {
+                (f32::NAN, f32::NAN, f32::NAN)
+            };
             metrics_time += t_m.elapsed();
             out_sub.push(SubTaskRecord {
                 label: task.label.clone(),

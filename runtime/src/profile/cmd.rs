@@ -558,6 +558,7 @@ pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError>
         LiveConfig {
             horizon: hcfg,
             chunk_budget: opts.chunks,
+            ..LiveConfig::default()
         },
         &prof,
         &commands,

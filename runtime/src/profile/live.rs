@@ -45,6 +45,7 @@ use dip::body::BodyModel;
 use dip::body::fk::{FkGrad, FkState};
 use dip::body::skeleton::{NUM_JOINTS, joint};
 use dip::diffusion::denoiser::{Denoiser, DenoiserError, DenoiserInput, DenoiserShape};
+use dip::diffusion::guidance::GuidanceConfig;
 use dip::diffusion::schedule::{Normalizer, Schedule};
 use dip::motion::pose::{self, FPS, POSE_DIM};
 use dip::reward::field::SceneField;
@@ -307,6 +308,10 @@ pub struct LiveConfig {
     pub horizon: HorizonConfig,
     /// Chunks to make in all (across commands); then the producer idles.
     pub chunk_budget: usize,
+    /// Guidance iterations per step for the FIRST chunk of a command (`None`: the horizon's
+    /// own). The first chunk decides how soon a new command shows; one iteration makes it
+    /// ~0.6x as long, and the following chunks (made while it plays) use the full guidance.
+    pub first_chunk_iterations: Option<usize>,
 }
 
 impl Default for LiveConfig {
@@ -317,6 +322,7 @@ impl Default for LiveConfig {
                 ..HorizonConfig::default()
             },
             chunk_budget: usize::MAX,
+            first_chunk_iterations: Some(1),
         }
     }
 }
@@ -653,7 +659,16 @@ impl<D: Denoiser + Send, F: SceneField + Sync + ?Sized> ChunkSource for LiveSour
             self.body,
             HorizonConfig {
                 max_chunks: 1,
+                // The stream needs the poses, not the records' contact/penetration scores.
+                metrics: false,
                 seed: self.cfg.horizon.seed.wrapping_add(self.made as u64),
+                guidance: match self.cfg.first_chunk_iterations {
+                    Some(k) if first_of_command => GuidanceConfig {
+                        iterations: k,
+                        ..self.cfg.horizon.guidance
+                    },
+                    _ => self.cfg.horizon.guidance,
+                },
                 ..self.cfg.horizon.clone()
             },
         )
