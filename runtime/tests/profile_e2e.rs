@@ -140,8 +140,11 @@ fn profile_of_one_chunk_prints_the_stage_table_and_writes_trace_and_histogram() 
 #[test]
 fn a_preempting_command_is_shown_after_the_first_and_drops_queued_motion() {
     let out = out_dir("preempt");
-    let mut o = opts(3, Some("walk to bed"), out.clone());
-    o.demo.max_chunks = 3;
+    // Command 1 has two sub-tasks of at most 2 chunks each: with a budget of 5, command 2
+    // gets at least one chunk however fast command 1's chunks are made (its first chunk
+    // is made with one guidance iteration, so three could be ready before 1.5 s).
+    let mut o = opts(5, Some("walk to bed"), out.clone());
+    o.demo.max_chunks = 2;
     o.preempt_after = 1.5;
     let r = run_profile(&o).expect("profile runs");
     eprintln!("{}", r.render());

@@ -153,8 +153,11 @@ fn worker_thread_and_display_thread_allocate_nothing_in_steady_state() {
     MEASURING.store(false, Ordering::Relaxed);
     let allocs = ALLOCS.load(Ordering::Relaxed);
     let source = worker.stop().expect("worker returns its source");
+    // 6300 display steps at 90 Hz = 70 s shown without holding, so chunks of 4 s covering
+    // 70 s were made: at least 18 (the queue may be ahead by 0-4 more, depending on load;
+    // it was 19 once on a loaded machine, so the old bound of 20 was a timing assumption).
     assert!(
-        source.calls >= 20,
+        source.calls >= 18,
         "worker produced {} chunks",
         source.calls
     );

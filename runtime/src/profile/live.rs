@@ -160,8 +160,8 @@ impl<'a, F: SceneField + ?Sized> ProfiledField<'a, F> {
         }
     }
 
-    /// Records the buffered calls except the last `trailing` (the long-horizon loop's
-    /// penetration metric: one call per new frame, after sampling) as [`Stage::Rewards`]
+    /// Records the buffered calls except the last `trailing` (e.g. a long-horizon loop's
+    /// penetration metric with metrics on: one call per new frame, after sampling) as [`Stage::Rewards`]
     /// spans; returns how many were recorded and clears the buffer.
     pub fn finish(&self, prof: &Profiler, trailing: usize) -> usize {
         let mut calls = self.calls.borrow_mut();
@@ -726,8 +726,10 @@ impl<D: Denoiser + Send, F: SceneField + Sync + ?Sized> ChunkSource for LiveSour
             ns_at(c.condition_time + c.sample_time),
             ns(c.blend_time),
         );
-        // The metrics call the field once per new frame after sampling.
-        let reward_dispatches = self.field.finish(self.prof, sub.frames);
+        // The live horizon runs without metrics (`metrics: false` above), so every buffered
+        // field call is a reward dispatch (with metrics, the last `sub.frames` calls would be
+        // the penetration metric's, one per new frame).
+        let reward_dispatches = self.field.finish(self.prof, 0);
         self.fk_pending = keep;
 
         self.hist.truncate(first * POSE_DIM);
