@@ -748,6 +748,11 @@ impl<'a, D: Denoiser> ProfiledDenoiser<'a, D> {
     pub fn new(inner: D, prof: &'a Profiler) -> Self {
         Self { inner, prof }
     }
+
+    /// The wrapped denoiser.
+    pub fn into_inner(self) -> D {
+        self.inner
+    }
 }
 
 impl<D: Denoiser> Denoiser for ProfiledDenoiser<'_, D> {

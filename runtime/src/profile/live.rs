@@ -241,6 +241,22 @@ impl<D: Denoiser> Denoiser for Preemptible<'_, D> {
         self.check()?;
         self.inner.x0_vjp(input, v, out_x0, out_grad)
     }
+
+    fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        self.check()?;
+        self.inner.x0_keep(input, out)
+    }
+
+    fn vjp_last(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        scratch_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        self.check()?;
+        self.inner.vjp_last(input, v, scratch_x0, out_grad)
+    }
 }
 
 /// FK and its VJP of a clip as one reward call runs them (joints, 67 markers, feet, backprop),
@@ -832,5 +848,80 @@ pub fn drive<D, F, const N: usize>(
             status.done_epoch.store(latest, Ordering::Release);
             std::thread::sleep(Duration::from_millis(1));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::Profiler;
+
+    /// Records which trait methods reached it.
+    #[derive(Debug, Default)]
+    struct Calls {
+        keep: usize,
+        last: usize,
+        x0: usize,
+        vjp: usize,
+    }
+
+    impl Denoiser for Calls {
+        fn shape(&self) -> DenoiserShape {
+            DenoiserShape::dip(1)
+        }
+        fn x0(&mut self, _: &DenoiserInput<'_>, _: &mut [f32]) -> Result<(), DenoiserError> {
+            self.x0 += 1;
+            Ok(())
+        }
+        fn x0_vjp(
+            &mut self,
+            _: &DenoiserInput<'_>,
+            _: &[f32],
+            _: &mut [f32],
+            _: &mut [f32],
+        ) -> Result<(), DenoiserError> {
+            self.vjp += 1;
+            Ok(())
+        }
+        fn x0_keep(&mut self, _: &DenoiserInput<'_>, _: &mut [f32]) -> Result<(), DenoiserError> {
+            self.keep += 1;
+            Ok(())
+        }
+        fn vjp_last(
+            &mut self,
+            _: &DenoiserInput<'_>,
+            _: &[f32],
+            _: &mut [f32],
+            _: &mut [f32],
+        ) -> Result<(), DenoiserError> {
+            self.last += 1;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn wrappers_forward_the_vjp_split_calls_to_the_inner_denoiser() {
+        let prof = Profiler::new(64);
+        let epoch = CommandEpoch::default();
+        let mut p = Preemptible {
+            inner: ProfiledDenoiser::new(Calls::default(), &prof),
+            producing: epoch.current(),
+            epoch,
+            aborted: false,
+        };
+        let z = vec![0.0f32; 4];
+        let (t, a) = ([1i32], [0i32]);
+        let inp = DenoiserInput {
+            x_t: &z,
+            t: &t,
+            action: &a,
+            hint: &z,
+            mask: &z,
+        };
+        let (mut o1, mut o2) = (vec![0.0f32; 4], vec![0.0f32; 4]);
+        p.x0_keep(&inp, &mut o1).expect("keep");
+        p.vjp_last(&inp, &z, &mut o1, &mut o2).expect("last");
+        let c = p.inner.into_inner();
+        assert_eq!((c.keep, c.last, c.x0, c.vjp), (1, 1, 0, 0));
     }
 }
