@@ -16,7 +16,7 @@
 //! and differentiates Rodrigues' formula analytically. Nothing allocates once the state and
 //! gradient buffers have the capacity for the clip.
 
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Mat3A, Vec3, Vec3A};
 
 use super::model::{BodyModel, MAX_INFLUENCES};
 use super::skeleton::{NUM_JOINTS, PARENTS};
@@ -255,18 +255,24 @@ impl ForwardKinematics {
     pub fn skin_frame(&self, state: &FkState, frame: usize, set: &PointSet, out: &mut [Vec3]) {
         assert_eq!(out.len(), set.points.len(), "output length");
         assert!(frame < state.frames, "frame out of range");
-        let g = &state.global[frame * NUM_JOINTS..(frame + 1) * NUM_JOINTS];
-        let p = &state.pos[frame * NUM_JOINTS..(frame + 1) * NUM_JOINTS];
+        // The frame's joint transforms in SIMD form once, then per point the blend in
+        // Vec3A (same products and sums as `w * (G offset + p)`, in the same order).
+        let mut g = [Mat3A::IDENTITY; NUM_JOINTS];
+        let mut p = [Vec3A::ZERO; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            g[j] = Mat3A::from(state.global[frame * NUM_JOINTS + j]);
+            p[j] = Vec3A::from(state.pos[frame * NUM_JOINTS + j]);
+        }
         for (o, sp) in out.iter_mut().zip(&set.points) {
-            let mut x = Vec3::ZERO;
+            let mut x = Vec3A::ZERO;
             for k in 0..MAX_INFLUENCES {
                 let w = sp.weights[k];
                 if w != 0.0 {
                     let j = sp.joints[k] as usize;
-                    x += w * (g[j] * sp.offsets[k] + p[j]);
+                    x += w * (g[j] * Vec3A::from(sp.offsets[k]) + p[j]);
                 }
             }
-            *o = x;
+            *o = Vec3::from(x);
         }
     }
 
