@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 pub mod demo;
+pub mod eval;
 pub mod gltf;
 pub mod gpu;
 pub mod infer;

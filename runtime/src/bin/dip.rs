@@ -4,6 +4,8 @@
 //! dip demo [OPTIONS]                       the main job: "walk to sofa; sit on sofa; lie on bed"
 //!                                          in the default room with the shipped student model
 //! dip run --room DIR|FILE --task FILE [OPTIONS]   a task file in another room
+//! dip eval [--seeds N] [OPTIONS]          the demo task over N seeds, scored like the paper
+//!                                          (mean and best of N): out/eval.{md,json}
 //! dip body-preview [--out DIR]             body rest pose and a posed frame: PNGs and a glTF
 //! dip profile [OPTIONS]                    the live pose stream on a short workload: per-stage
 //!                                          latency table, Chrome trace, PNG histogram
@@ -28,12 +30,13 @@ use dip_runtime::demo::{DemoOptions, RoomSource, chunk_stage_table, run_demo, su
 use dip_runtime::gpu::{BackendChoice, BackendKind};
 use dip_runtime::profile::cmd::{ProfileOptions, run_profile};
 
-const USAGE: &str = "usage: dip <demo|run|profile|body-preview> [options]
+const USAGE: &str = "usage: dip <demo|run|eval|profile|body-preview> [options]
   dip demo [--task TEXT] [--out DIR] [--models DIR] [--model-name NAME] [--batch N]
            [--room DIR|FILE|box] [--backend auto|cpu|vulkan] [--chunks N] [--seed N]
            [--voxel M] [--guidance dip|mu|none] [--guidance-scale S] [--guidance-k K]
            [--no-mass-match] [--frames N]
   dip run --room DIR|FILE --task FILE [same options]
+  dip eval [--seeds N (5)] [demo options]   the demo task over N seeds: mean and best
   dip body-preview [--out DIR]
   dip profile [--chunks N (in all, 4)] [--sub-chunks N (per sub-task, 3)] [--hz F (90)]
               [--preempt TEXT (walk to bed) | --no-preempt] [--preempt-after S (1.0)]
@@ -238,6 +241,49 @@ fn run() -> Result<()> {
                 p.demo.task, p.chunks, p.display_hz
             );
             print!("{}", run_profile(&p)?.render());
+            Ok(())
+        }
+        "eval" => {
+            // --seeds N (5) first, the rest as demo options.
+            let mut seeds = 5usize;
+            let mut rest = Vec::new();
+            let mut it = args[1..].iter();
+            while let Some(a) = it.next() {
+                if a == "--seeds" {
+                    seeds = value(&mut it, a)?
+                        .parse()
+                        .context("--seeds needs a whole number")?;
+                    if seeds == 0 {
+                        bail!("--seeds must be at least 1");
+                    }
+                } else {
+                    rest.push(a.clone());
+                }
+            }
+            let demo = parse_opts(&rest, false)?;
+            println!(
+                "dip eval: task \"{}\", seeds {}..{}, guidance {:?} K = {}",
+                demo.task,
+                demo.seed,
+                demo.seed + seeds as u64 - 1,
+                demo.guidance.mode,
+                demo.guidance.iterations
+            );
+            let out = demo.out.clone();
+            let r = dip_runtime::eval::run_eval(&dip_runtime::eval::EvalOptions { demo, seeds })?;
+            if let Some(n) = &r.backend_note {
+                println!("scene backend: {n}");
+            }
+            print!("{}", r.render());
+            let per: Vec<String> = r
+                .times
+                .iter()
+                .map(|t| format!("{:.1}", t.as_secs_f64()))
+                .collect();
+            println!("long-horizon loop per seed (s): {}", per.join(" "));
+            for p in dip_runtime::eval::write_report(&r, &out)? {
+                println!("wrote {}", p.display());
+            }
             Ok(())
         }
         "body-preview" => {
