@@ -29,7 +29,7 @@
 //! Environment: `DIP_BENCH_MODEL_DIR` (models/), `DIP_BENCH_MODEL_NAME` (student),
 //! `DIP_BENCH_ROOM` (default | box | PATH), `DIP_BENCH_BACKEND` (auto | cpu | vulkan),
 //! `DIP_BENCH_COMMANDS` (8), `DIP_BENCH_HOLD` (1.0 s), `DIP_BENCH_EXTRA` (4),
-//! `DIP_BENCH_OUT` (a folder for `first_pose.json`).
+//! `DIP_BENCH_OUT` (a folder for `first_pose.json` and the plot `first_pose.png`).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -40,6 +40,7 @@ use dip::task::horizon::{Horizon, HorizonConfig};
 use dip::task::parse_task;
 use dip_runtime::demo::{DemoOptions, ModelSpec, ProfiledDenoiser, RoomSource};
 use dip_runtime::gpu::BackendChoice;
+use dip_runtime::plot::{Series, bar_chart};
 use dip_runtime::profile::Profiler;
 use dip_runtime::profile::cmd::{Prepared, prepare};
 use dip_runtime::profile::live::{
@@ -326,10 +327,35 @@ fn main() {
             "stale_dropped": st.dropped_stale,
             "abandoned": source.abandoned,
         });
-        let path = PathBuf::from(dir).join("first_pose.json");
+        let path = PathBuf::from(&dir).join("first_pose.json");
         match std::fs::write(&path, serde_json::to_string_pretty(&j).unwrap_or_default()) {
             Ok(()) => println!("wrote {}", path.display()),
             Err(e) => eprintln!("{}: {e}", path.display()),
+        }
+        // The plot: time to first pose of every command, with the 300 ms target.
+        let shown: Vec<f64> = first.iter().filter_map(|f| f.1).map(|v| v * 1e3).collect();
+        let labels: Vec<String> = (1..=shown.len()).map(|i| format!("CMD {i}")).collect();
+        let cats: Vec<&str> = labels.iter().map(String::as_str).collect();
+        let values = shown;
+        let chart = bar_chart(
+            "time to first pose of a new command (ms; target 300)",
+            "ms",
+            &cats,
+            &[
+                Series {
+                    label: "first pose".into(),
+                    values: values.clone(),
+                },
+                Series {
+                    label: "target".into(),
+                    values: vec![300.0; values.len()],
+                },
+            ],
+        );
+        let png = PathBuf::from(&dir).join("first_pose.png");
+        match chart.save_png(&png) {
+            Ok(()) => println!("wrote {}", png.display()),
+            Err(e) => eprintln!("{}: {e}", png.display()),
         }
     }
 }
