@@ -352,7 +352,7 @@ fn room_from_blocks(
     let start = match start {
         Some(s) => s,
         None => (
-            walkable_start(&fl).ok_or_else(|| {
+            start_point(&scene, &fl, None).ok_or_else(|| {
                 DemoError::Room(format!("{name}: no walkable floor cell to start on"))
             })?,
             0.0,
@@ -367,6 +367,24 @@ fn room_from_blocks(
         floor: fl.height,
         start,
     })
+}
+
+/// Where the body starts: the most open free cell of the path grid's free region that holds
+/// `near` (a furnished room: the first item's approach point), else of the largest free
+/// region ([`dip::task::OccupancyGrid::open_start`]: walkable floor, obstacles inflated by
+/// the body radius, so the first walk can be planned with A*); a room without free cells
+/// falls back to the walkable cell nearest the walkable area's centre.
+fn start_point(
+    scene: &Scene,
+    fl: &dip::scene::floor::FloorEstimate,
+    near: Option<Vec2>,
+) -> Option<Vec2> {
+    use dip::task::path::{OccupancyGrid, PathParams};
+    OccupancyGrid::build(scene, PathParams::default())
+        .ok()
+        .and_then(|g| g.open_start(near))
+        .map(|(p, _)| p)
+        .or_else(|| walkable_start(fl))
 }
 
 /// The walkable cell nearest to the centre of the walkable area.
@@ -443,8 +461,8 @@ pub fn load_room(src: &RoomSource) -> Result<DemoRoom, DemoError> {
     }
 }
 
-/// A furnished room: its blocks, its furniture as named objects; the body starts on the
-/// walkable cell nearest the walkable area's centre, facing the first piece of furniture.
+/// A furnished room: its blocks, its furniture as named objects; the body starts at
+/// [`start_point`], facing the first piece of furniture.
 fn furnished(r: DefaultRoom) -> Result<DemoRoom, DemoError> {
     let mut vertices = Vec::new();
     let mut faces = Vec::new();
@@ -472,7 +490,7 @@ fn furnished(r: DefaultRoom) -> Result<DemoRoom, DemoError> {
             front: f.front().truncate(),
         })
         .collect();
-    let start = walkable_start(&fl)
+    let start = start_point(&r.scene, &fl, objects.first().map(approach_point))
         .ok_or_else(|| DemoError::Room(format!("{}: no walkable floor to start on", r.name)))?;
     let yaw = objects
         .first()
@@ -570,6 +588,7 @@ pub fn resolve_tasks(room: &DemoRoom, tasks: &[SubTask]) -> Result<Vec<PlannedSu
                         PlannedGoal::Interact {
                             pelvis: g.pelvis,
                             facing: Some(g.facing),
+                            keyframe: keyframe_joints(g.keyframe.as_ref()),
                         },
                     )
                 }
@@ -599,6 +618,17 @@ pub fn resolve_tasks(room: &DemoRoom, tasks: &[SubTask]) -> Result<Vec<PlannedSu
         });
     }
     Ok(out)
+}
+
+/// The set joints of a placement keyframe as (joint, world position) pairs.
+pub fn keyframe_joints(k: Option<&dip::task::placement::Keyframe>) -> Vec<(usize, Vec3)> {
+    k.map(|k| {
+        (0..NUM_JOINTS)
+            .filter(|&j| k.mask[j])
+            .map(|j| (j, k.joints[j]))
+            .collect()
+    })
+    .unwrap_or_default()
 }
 
 /// Resolves sub-tasks with the simple box placement only (the fallback of
@@ -686,6 +716,7 @@ fn simple_goal<'r>(
                     PlannedGoal::Interact {
                         pelvis: xy.extend(top + SIT_PELVIS_ABOVE_SEAT),
                         facing: Some(o.front.extend(0.0)),
+                        keyframe: Vec::new(),
                     },
                 )
             } else {
@@ -694,6 +725,7 @@ fn simple_goal<'r>(
                     PlannedGoal::Interact {
                         pelvis: c.truncate().extend(top + LIE_PELVIS_ABOVE_BED),
                         facing: Some(Vec3::Z),
+                        keyframe: Vec::new(),
                     },
                 )
             }
@@ -841,16 +873,36 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let prof = Profiler::new(4096);
     let mut den = ProfiledDenoiser::new(den, &prof);
     let body = BodyModel::embedded();
-    let horizon = Horizon::new(
-        body,
-        HorizonConfig {
-            max_chunks: opts.max_chunks,
-            guidance: opts.guidance,
-            seed: opts.seed,
-            ..HorizonConfig::default()
-        },
-    )?;
-    let start = horizon.standing_pose(room.start.0, room.floor, room.start.1);
+    let mut hcfg = HorizonConfig {
+        max_chunks: opts.max_chunks,
+        guidance: opts.guidance,
+        seed: opts.seed,
+        ..HorizonConfig::default()
+    };
+    experiment_env(&mut hcfg);
+    let horizon = Horizon::new(body, hcfg)?;
+    eprintln!(
+        "guidance step scale (budget-matched): walk {:.2}, sit {:.2}, lie {:.2}",
+        horizon.guidance_scale(&sched, PriorAction::Locomotion),
+        horizon.guidance_scale(&sched, PriorAction::Sit),
+        horizon.guidance_scale(&sched, PriorAction::Lie)
+    );
+    // Face the first waypoint of a first walk (its path), else the room's start facing.
+    let yaw = match planned.first().map(|t| &t.goal) {
+        Some(PlannedGoal::Walk { waypoints }) => waypoints
+            .first()
+            .map(|w| *w - room.start.0)
+            .filter(|d| d.length() > 1e-3)
+            .map_or(room.start.1, |d| (-d.x).atan2(d.y)),
+        _ => room.start.1,
+    };
+    eprintln!(
+        "start: ({:.2}, {:.2}) facing {:.0} deg",
+        room.start.0.x,
+        room.start.0.y,
+        yaw.to_degrees()
+    );
+    let start = horizon.standing_pose(room.start.0, room.floor, yaw);
     let output = timed(&mut timings, "long-horizon loop", || {
         horizon.run(&mut den, &sched, &norm, &field, &start, &planned)
     })?;
@@ -871,6 +923,16 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     timed(&mut timings, "write glb", || {
         write_demo_glb(&room, body, &output.poses, &glb)
     })?;
+    let track = opts.out.join("dip_demo_track.csv");
+    std::fs::write(&track, track_csv(body, &output)).map_err(|source| DemoError::Io {
+        path: track.clone(),
+        source,
+    })?;
+    let chunks = opts.out.join("dip_demo_chunks.txt");
+    std::fs::write(&chunks, chunk_table(&output)).map_err(|source| DemoError::Io {
+        path: chunks.clone(),
+        source,
+    })?;
     let png = opts.out.join("dip_demo_filmstrip.png");
     timed(&mut timings, "render filmstrip", || {
         render_filmstrip(&room, body, &output, opts.film_frames.max(1), &png)
@@ -886,6 +948,158 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         glb,
         png,
     })
+}
+
+/// Developer overrides of the loop's settings from `DIPX_*` environment variables, for the
+/// measurements in docs/demo.md (each names a [`HorizonConfig`] field; the whole config is
+/// printed to stderr when any is set). `DIPX_GS=a,b,c` guidance_scale, `DIPX_MATCH=0|1`
+/// match_guidance_budget, `DIPX_KF=0|1` keyframe_hints, `DIPX_KI` keyframe_inpaint_frames,
+/// `DIPX_AH` approach_hint_every, `DIPX_WS` walk_stop_hint_every, `DIPX_SETTLE`
+/// interact_settle, `DIPX_ISPEED` interact_speed, `DIPX_HOLD` interact_frames, `DIPX_H`
+/// history_frames, `DIPX_ITERS` / `DIPX_CLIP` / `DIPX_MINT` guidance iterations /
+/// max_grad_norm / min_t, `DIPX_TOL` interact_tolerance, `DIPX_WSMOOTH` / `DIPX_WGOAL` /
+/// `DIPX_WPEN` the sit and lie smoothness / goal / penetration weights.
+fn experiment_env(c: &mut HorizonConfig) {
+    if !std::env::vars().any(|(k, _)| k.starts_with("DIPX_")) {
+        return;
+    }
+    let get = |k: &str| std::env::var(k).ok();
+    if let Some(v) = get("DIPX_MATCH") {
+        c.match_guidance_budget = v == "1";
+    }
+    if let Some(v) = get("DIPX_GS") {
+        let v: Vec<f32> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        if v.len() == 3 {
+            c.guidance_scale = [v[0], v[1], v[2]];
+        }
+    }
+    if let Some(v) = get("DIPX_KF") {
+        c.keyframe_hints = v == "1";
+    }
+    if let Some(v) = get("DIPX_SETTLE").and_then(|v| v.parse().ok()) {
+        c.interact_settle = v;
+    }
+    if let Some(v) = get("DIPX_ISPEED").and_then(|v| v.parse().ok()) {
+        c.interact_speed = v;
+    }
+    if let Some(v) = get("DIPX_HOLD").and_then(|v| v.parse().ok()) {
+        c.interact_frames = v;
+    }
+    if let Some(v) = get("DIPX_ITERS").and_then(|v| v.parse().ok()) {
+        c.guidance.iterations = v;
+    }
+    if let Some(v) = get("DIPX_CLIP").and_then(|v| v.parse().ok()) {
+        c.guidance.max_grad_norm = v;
+    }
+    if let Some(v) = get("DIPX_MINT").and_then(|v| v.parse().ok()) {
+        c.guidance.min_t = v;
+    }
+    if let Some(v) = get("DIPX_TOL").and_then(|v| v.parse().ok()) {
+        c.interact_tolerance = v;
+    }
+    if let Some(v) = get("DIPX_WS").and_then(|v| v.parse().ok()) {
+        c.walk_stop_hint_every = v;
+    }
+    if let Some(v) = get("DIPX_AH").and_then(|v| v.parse().ok()) {
+        c.approach_hint_every = v;
+    }
+    if let Some(v) = get("DIPX_H").and_then(|v| v.parse().ok()) {
+        c.history_frames = v;
+    }
+    if let Some(v) = get("DIPX_KI").and_then(|v| v.parse().ok()) {
+        c.keyframe_inpaint_frames = v;
+    }
+    if let Some(v) = get("DIPX_WSMOOTH").and_then(|v| v.parse::<f32>().ok()) {
+        c.weights[1].smoothness = v;
+        c.weights[2].smoothness = v;
+    }
+    if let Some(v) = get("DIPX_WGOAL").and_then(|v| v.parse::<f32>().ok()) {
+        c.weights[1].goal = v;
+        c.weights[2].goal = v;
+    }
+    if let Some(v) = get("DIPX_WPEN").and_then(|v| v.parse::<f32>().ok()) {
+        c.weights[1].penetration = v;
+        c.weights[2].penetration = v;
+    }
+    eprintln!("developer overrides (DIPX_*): {c:?}");
+}
+
+/// The motion as CSV, one line per frame: frame, time (s), sub-task index (-1 for the start
+/// poses), pelvis x y z (m), facing yaw (degrees about +z; the body's forward
+/// `(spine3 - pelvis) x (right hip - left hip)` projected on the floor, 0 = +y), penetration (m).
+pub fn track_csv(body: &BodyModel, out: &HorizonOutput) -> String {
+    let n = out.frames();
+    let fk = ForwardKinematics::new(body);
+    let mut st = FkState::with_capacity(n);
+    fk.forward(&out.poses, &mut st);
+    let j = st.joints();
+    let mut s =
+        String::from("frame,time_s,subtask,pelvis_x,pelvis_y,pelvis_z,yaw_deg,penetration\n");
+    for f in 0..n {
+        let b = f * NUM_JOINTS;
+        let p = j[b + joint::PELVIS];
+        let fwd =
+            (j[b + joint::SPINE3] - p).cross(j[b + joint::RIGHT_HIP] - j[b + joint::LEFT_HIP]);
+        let yaw = (-fwd.x).atan2(fwd.y).to_degrees();
+        let sub = out
+            .subtasks
+            .iter()
+            .position(|r| f >= r.start_frame && f < r.start_frame + r.frames)
+            .map_or(-1, |i| i as i64);
+        let pen = out.penetration.get(f).copied().unwrap_or(0.0);
+        let _ = writeln!(
+            s,
+            "{f},{:.3},{sub},{:.4},{:.4},{:.4},{yaw:.1},{pen:.4}",
+            f as f32 / out.fps,
+            p.x,
+            p.y,
+            p.z
+        );
+    }
+    s
+}
+
+/// Per-chunk table: sub-task, frames added, goal frame, goal distance at its end, the
+/// unweighted reward terms of the chosen sample and the guidance clip count.
+pub fn chunk_table(out: &HorizonOutput) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:>5} {:>3} {:>6} {:>5} {:>7} {:>8} {:>8} {:>7} {:>8} {:>9} {:>8} {:>9} {:>7}",
+        "chunk",
+        "sub",
+        "frames",
+        "goalf",
+        "end m",
+        "history",
+        "smooth",
+        "goal",
+        "contact",
+        "penetr",
+        "skating",
+        "total",
+        "clipped"
+    );
+    for (i, c) in out.chunks.iter().enumerate() {
+        let r = &c.rewards;
+        let _ = writeln!(
+            s,
+            "{i:>5} {:>3} {:>6} {:>5} {:>7.3} {:>8.4} {:>8.1} {:>7.3} {:>8.3} {:>9.3} {:>8.2} {:>9.3} {:>7}",
+            c.subtask,
+            c.frames_added,
+            c.goal_frame,
+            c.end_distance,
+            r.history,
+            r.smoothness,
+            r.goal,
+            r.contact,
+            r.penetration,
+            r.skating,
+            r.total,
+            c.sample.guide.clipped
+        );
+    }
+    s
 }
 
 /// Root-joint rotation quaternions and root positions per frame, for glTF animation.
@@ -1080,7 +1294,7 @@ pub fn summary_table(out: &HorizonOutput) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<22} {:>6} {:>7} {:>8} {:>8} {:>8} {:>8} {:>7}  {}",
+        "{:<22} {:>6} {:>7} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7}  {}",
         "sub-task",
         "chunks",
         "time s",
@@ -1088,6 +1302,7 @@ pub fn summary_table(out: &HorizonOutput) -> String {
         "contact",
         "pen mean",
         "pen max",
+        "max step",
         "success",
         "note"
     );
@@ -1098,7 +1313,7 @@ pub fn summary_table(out: &HorizonOutput) -> String {
         };
         let _ = writeln!(
             s,
-            "{:<22} {:>6} {:>7.2} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>7}  {}",
+            "{:<22} {:>6} {:>7.2} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>7}  {}",
             r.label,
             r.chunks,
             r.time_s,
@@ -1106,6 +1321,7 @@ pub fn summary_table(out: &HorizonOutput) -> String {
             r.contact,
             r.penetration_mean,
             r.penetration_max,
+            r.max_step,
             if r.outcome.success() { "yes" } else { "no" },
             note
         );

@@ -163,7 +163,8 @@ fn box_room_goals_come_from_the_placement_and_the_grid_path() {
         planned[1].goal,
         PlannedGoal::Interact {
             pelvis: sit.pelvis,
-            facing: Some(sit.facing)
+            facing: Some(sit.facing),
+            keyframe: dip_runtime::demo::keyframe_joints(sit.keyframe.as_ref()),
         }
     );
 }

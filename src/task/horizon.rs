@@ -94,6 +94,10 @@ pub enum PlannedGoal {
         pelvis: Vec3,
         /// Forward direction of the body at the goal (none: no facing term).
         facing: Option<Vec3>,
+        /// Keyframe joints of the goal pose (joint index, world position), given to the
+        /// ControlNet at the goal frame when [`HorizonConfig::keyframe_hints`] is on; the
+        /// pelvis is always hinted from `pelvis`, so a pelvis entry here is ignored.
+        keyframe: Vec<(usize, Vec3)>,
     },
 }
 
@@ -121,8 +125,35 @@ pub struct HorizonConfig {
     pub reach_tolerance: f32,
     /// A sit/lie succeeds when the final pelvis is this close (3D, m) to its goal.
     pub interact_tolerance: f32,
-    /// Final frames a sit/lie goal and contact act on.
+    /// Least number of final frames a sit/lie goal and contact act on (the goal frame is
+    /// at the latest `frames - interact_frames`).
     pub interact_frames: usize,
+    /// Approach speed of a sit/lie (m/s): with [`Self::interact_settle`] it picks the goal
+    /// frame from the pelvis's horizontal distance to the goal.
+    pub interact_speed: f32,
+    /// Frames a sit/lie takes beyond the approach (turning round, lowering the body).
+    pub interact_settle: usize,
+    /// Give the goal's keyframe joints ([`PlannedGoal::Interact::keyframe`]) to the
+    /// ControlNet at the goal frame.
+    pub keyframe_hints: bool,
+    /// Multiply the guidance step scale by [`reference_guidance_budget`] over this
+    /// schedule's [`guidance_budget`], so that a few-step sampler moves `mu` as far in total
+    /// as the original 1000-step, 10-iteration DIP sampler (about 34x for the shipped 8-step
+    /// student with 2 iterations).
+    pub match_guidance_budget: bool,
+    /// Multiplier of the guidance step scale per action ([`Action::index`] order), on top of
+    /// the budget match.
+    pub guidance_scale: [f32; 3],
+    /// Keyframe inpainting of a sit/lie: the goal pelvis (the translation of the pose) is
+    /// inpainted at this many frames from the goal frame on, while `t > t_inpaint` (as the
+    /// history is); 0: off.
+    pub keyframe_inpaint_frames: usize,
+    /// Pelvis hints of a sit/lie between the history and the goal frame, every this many
+    /// frames (0: none), on the smoothstep blend from the last history pelvis to the goal.
+    pub approach_hint_every: usize,
+    /// When a walk's goal is within reach of a chunk: pelvis hints at the goal every this
+    /// many frames after the goal frame (standing there; 0: none).
+    pub walk_stop_hint_every: usize,
     /// Inpainting of the history is active while `t > t_inpaint`.
     pub t_inpaint: i32,
     /// Guidance (mode, iterations, step scale).
@@ -142,9 +173,23 @@ impl Default for HorizonConfig {
             reach_tolerance: 0.2,
             interact_tolerance: 0.3,
             interact_frames: 40,
+            interact_speed: 0.6,
+            interact_settle: 60,
+            keyframe_hints: true,
+            match_guidance_budget: true,
+            guidance_scale: [1.0, 0.1, 0.1],
+            keyframe_inpaint_frames: 0,
+            approach_hint_every: 0,
+            walk_stop_hint_every: 0,
             t_inpaint: 49,
             guidance: GuidanceConfig::dip(),
-            weights: Action::ALL.map(RewardWeights::for_action),
+            weights: Action::ALL.map(|a| RewardWeights {
+                // The paper's acceleration weight, in this crate's m/s^2 units, is 300x the
+                // goal term on the shipped (jittery) prior and diverges once the guidance
+                // budget is matched (docs/demo.md): off for sit and lie.
+                smoothness: 0.0,
+                ..RewardWeights::for_action(a)
+            }),
             seed: 0,
         }
     }
@@ -212,6 +257,9 @@ pub struct SubTaskRecord {
     pub penetration_mean: f32,
     /// Max over frames of the per-frame penetration sum (m).
     pub penetration_max: f32,
+    /// Largest pelvis displacement between consecutive frames (m; 0.03 is 1.2 m/s): shows
+    /// jumps (the prior's token seams, chunk seams) that no other metric shows.
+    pub max_step: f32,
     /// How it ended.
     pub outcome: Outcome,
 }
@@ -236,6 +284,13 @@ pub struct ChunkRecord {
     /// Largest pelvis step (m) between consecutive frames from the last kept history frame
     /// through the blended overlap to the first new frame (the seam).
     pub seam_step: f32,
+    /// Goal distance at the chunk's last kept frame (m; as [`SubTaskRecord::goal_distance`]).
+    pub end_distance: f32,
+    /// The chunk's goal frame (canonical chunk frame index: walk, the hint frame; sit/lie,
+    /// the first frame the goal acts on).
+    pub goal_frame: usize,
+    /// The rewards of the chosen sample (unweighted terms and the weighted total).
+    pub rewards: crate::reward::RewardBreakdown,
 }
 
 /// The whole output: world-frame poses at [`FPS`] and the records.
@@ -249,6 +304,9 @@ pub struct HorizonOutput {
     pub subtasks: Vec<SubTaskRecord>,
     /// One record per chunk, in order.
     pub chunks: Vec<ChunkRecord>,
+    /// Per-frame penetration (sum over the body's vertices of `|min(SDF, 0)|`, m) of every
+    /// sub-task frame; 0 for the start poses.
+    pub penetration: Vec<f32>,
     /// Time computing the metrics.
     pub metrics_time: Duration,
 }
@@ -439,13 +497,21 @@ impl Horizon {
                 PlannedGoal::Walk { waypoints } => {
                     !waypoints.is_empty() && waypoints.iter().all(|w| w.is_finite())
                 }
-                PlannedGoal::Interact { pelvis, facing } => {
-                    pelvis.is_finite() && facing.is_none_or(|f| f.is_finite())
+                PlannedGoal::Interact {
+                    pelvis,
+                    facing,
+                    keyframe,
+                } => {
+                    pelvis.is_finite()
+                        && facing.is_none_or(|f| f.is_finite())
+                        && keyframe
+                            .iter()
+                            .all(|(j, p)| *j < NUM_JOINTS && p.is_finite())
                 }
             };
             if !ok {
                 return Err(HorizonError::Input(format!(
-                    "sub-task {i} ({}): goal has no waypoint or a non-finite value",
+                    "sub-task {i} ({}): goal has no waypoint, a non-finite value or a bad joint",
                     t.label
                 )));
             }
@@ -461,6 +527,7 @@ impl Horizon {
         let mut out_sub = Vec::with_capacity(tasks.len());
         let mut out_chunks = Vec::new();
         let mut metrics_time = Duration::ZERO;
+        let mut pen_frames = vec![0.0f32; start.len() / POSE_DIM];
         let reach = self.cfg.walk_speed * (frames - h_max) as f32 / FPS;
         let floor_w = scene.floor_height();
 
@@ -500,7 +567,8 @@ impl Horizon {
                 let pelvis_now = tail_joints_w[(h - 1) * NUM_JOINTS + joint::PELVIS];
 
                 // The chunk's goal, world then canonical.
-                let (goal_c, hint_goal, target_w) = match &task.goal {
+                let mut pin: Option<(usize, Vec3)> = None;
+                let (goal_c, hint_goal, target_w, goal_frame_c) = match &task.goal {
                     PlannedGoal::Walk { waypoints } => {
                         let (wi, tw) =
                             pick_waypoint(waypoints, next_wp, pelvis_now.truncate(), reach);
@@ -518,34 +586,80 @@ impl Horizon {
                         };
                         let g = goal_frame(start_c, hint_xy, self.cfg.walk_speed, FPS, frames, h);
                         let z = floor_w + self.stand_height + tf.t.z;
+                        let mut hints = vec![JointGoal {
+                            frame: g,
+                            joint: joint::PELVIS,
+                            position: [hint_xy.x, hint_xy.y, z],
+                        }];
+                        // The walk's end within reach: stand there for the rest of the chunk.
+                        let every = self.cfg.walk_stop_hint_every;
+                        let last_wp = waypoints[waypoints.len() - 1];
+                        if every > 0 && tw == last_wp && d.length() <= reach {
+                            let mut f = g + every;
+                            while f < frames {
+                                hints.push(JointGoal {
+                                    frame: f,
+                                    joint: joint::PELVIS,
+                                    position: [hint_xy.x, hint_xy.y, z],
+                                });
+                                f += every;
+                            }
+                        }
                         (
                             Goal::Reach {
                                 target: tc,
                                 speed: self.cfg.walk_speed,
                             },
-                            vec![JointGoal {
-                                frame: g,
-                                joint: joint::PELVIS,
-                                position: [hint_xy.x, hint_xy.y, z],
-                            }],
+                            hints,
                             tw.extend(floor_w),
+                            g,
                         )
                     }
-                    PlannedGoal::Interact { pelvis, facing } => {
+                    PlannedGoal::Interact {
+                        pelvis,
+                        facing,
+                        keyframe,
+                    } => {
                         let pc = tf.apply_point(*pelvis);
                         let fc = facing.map(|f| tf.rotation() * f);
-                        let k = self.cfg.interact_frames.clamp(1, frames);
+                        let from = hist_joints[(h - 1) * NUM_JOINTS + joint::PELVIS];
+                        let g = self.interact_goal_frame(from, pc, frames, h);
+                        let k = frames - g;
+                        pin = Some((g, pc));
                         let mut hints = vec![JointGoal {
                             frame: frames - 1,
                             joint: joint::PELVIS,
                             position: pc.to_array(),
                         }];
-                        if frames - k > h {
+                        if g > h && g < frames - 1 {
                             hints.push(JointGoal {
-                                frame: frames - k,
+                                frame: g,
                                 joint: joint::PELVIS,
                                 position: pc.to_array(),
                             });
+                        }
+                        let every = self.cfg.approach_hint_every;
+                        if every > 0 && g > h {
+                            let mut f = h + every;
+                            while f < g {
+                                let u = (f - h + 1) as f32 / (g - h + 1) as f32;
+                                let w = u * u * (3.0 - 2.0 * u);
+                                hints.push(JointGoal {
+                                    frame: f,
+                                    joint: joint::PELVIS,
+                                    position: from.lerp(pc, w).to_array(),
+                                });
+                                f += every;
+                            }
+                        }
+                        if self.cfg.keyframe_hints && g >= h {
+                            for &(j, p) in keyframe.iter().filter(|(j, _)| *j != joint::PELVIS) {
+                                hints.push(JointGoal {
+                                    frame: g,
+                                    joint: j,
+                                    position: tf.apply_point(p).to_array(),
+                                });
+                            }
                         }
                         (
                             Goal::Interact {
@@ -555,6 +669,7 @@ impl Horizon {
                             },
                             hints,
                             *pelvis,
+                            g,
                         )
                     }
                 };
@@ -565,6 +680,20 @@ impl Horizon {
                     cond.set_hints(&shape, b, &hist_pelvis, &hint_goal)?;
                     inpaint.set_frames(&shape, norm, b, 0, &tail_c)?;
                 }
+                if let Some((g, pc)) = pin.filter(|_| self.cfg.keyframe_inpaint_frames > 0) {
+                    let t = pc - self.rest_pelvis;
+                    let (mean, std) = (norm.mean(), norm.std());
+                    let end = (g + self.cfg.keyframe_inpaint_frames).min(frames);
+                    for b in 0..shape.batch {
+                        for f in g.max(h)..end {
+                            for (d, v) in crate::motion::pose::TRANS.zip(t.to_array()) {
+                                let i = (b * frames + f) * POSE_DIM + d;
+                                inpaint.values[i] = (v - mean[d]) / std[d];
+                                inpaint.mask[i] = 1.0;
+                            }
+                        }
+                    }
+                }
                 cond.inpaint = Some(inpaint);
                 let field = CanonicalField::new(scene, tf);
                 let rtask = RewardTask {
@@ -574,6 +703,8 @@ impl Horizon {
                 };
                 let mut reward =
                     SceneReward::new(&self.rewards[task.action.index()], rtask, &field, frames);
+                let mut guidance = self.cfg.guidance;
+                guidance.scale = self.guidance_scale(sched, task.action);
                 let condition_time = t_cond.elapsed();
 
                 let t_s = Instant::now();
@@ -582,7 +713,7 @@ impl Horizon {
                     sched,
                     norm,
                     &cond,
-                    &self.cfg.guidance,
+                    &guidance,
                     &mut reward,
                     Noise::Seeded(&mut rng),
                 )?;
@@ -595,6 +726,12 @@ impl Horizon {
 
                 let t_b = Instant::now();
                 sampler.result_poses(norm, best, &mut chunk);
+                let rewards = {
+                    use crate::diffusion::guidance::RewardFn;
+                    let mut g = vec![0.0f32; chunk.len()];
+                    reward.evaluate(&chunk, &mut g);
+                    *reward.last()
+                };
                 tf.inverse().apply_clip(&mut chunk, self.rest_pelvis);
                 let tail_w = poses[first * POSE_DIM..].to_vec();
                 blend_overlap(&tail_w, &mut chunk, h);
@@ -661,6 +798,9 @@ impl Horizon {
                     condition_time,
                     blend_time,
                     seam_step,
+                    end_distance: distance,
+                    goal_frame: goal_frame_c,
+                    rewards,
                 });
                 chunks_used += 1;
                 if reached {
@@ -674,8 +814,12 @@ impl Horizon {
             }));
             let t_m = Instant::now();
             let end = poses.len() / POSE_DIM;
-            let (contact, pen_mean, pen_max) =
-                self.metrics(&poses[start_frame * POSE_DIM..], scene, &mut st);
+            let (contact, pen_mean, pen_max, max_step) = self.metrics(
+                &poses[start_frame * POSE_DIM..],
+                scene,
+                &mut st,
+                &mut pen_frames,
+            );
             metrics_time += t_m.elapsed();
             out_sub.push(SubTaskRecord {
                 label: task.label.clone(),
@@ -688,6 +832,7 @@ impl Horizon {
                 contact,
                 penetration_mean: pen_mean,
                 penetration_max: pen_max,
+                max_step,
                 outcome,
             });
         }
@@ -696,23 +841,69 @@ impl Horizon {
             fps: FPS,
             subtasks: out_sub,
             chunks: out_chunks,
+            penetration: pen_frames,
             metrics_time,
         })
     }
 
-    /// DIMOS contact score and penetration mean/max over `clip` (see the module doc).
+    /// The guidance step scale the loop uses for `action` with `sched`: the configured scale,
+    /// times the budget match ([`HorizonConfig::match_guidance_budget`]), times the action's
+    /// [`HorizonConfig::guidance_scale`].
+    pub fn guidance_scale(&self, sched: &Schedule, action: Action) -> f32 {
+        let g = &self.cfg.guidance;
+        let m = if self.cfg.match_guidance_budget {
+            let b = guidance_budget(sched, g);
+            if b > 0.0 {
+                (reference_guidance_budget() / b) as f32
+            } else {
+                1.0
+            }
+        } else {
+            1.0
+        };
+        g.scale * m * self.cfg.guidance_scale[action.index()]
+    }
+
+    /// The first frame a sit/lie goal acts on: `h` (the first frame after the history) plus
+    /// the approach time (horizontal pelvis distance `from -> to` at
+    /// [`HorizonConfig::interact_speed`]) plus [`HorizonConfig::interact_settle`], at the
+    /// latest `frames - interact_frames` (and never before `h`).
+    fn interact_goal_frame(&self, from: Vec3, to: Vec3, frames: usize, h: usize) -> usize {
+        let last = frames - 1;
+        let lo = h.min(last);
+        let hold = self.cfg.interact_frames.clamp(1, frames);
+        let latest = (frames - hold).max(lo);
+        let d = (to - from).truncate().length();
+        let v = self.cfg.interact_speed;
+        let g = lo as f32 + d / v * FPS + self.cfg.interact_settle as f32;
+        if g.is_finite() && v > 0.0 {
+            (g.round() as usize).clamp(lo, latest)
+        } else {
+            latest
+        }
+    }
+
+    /// DIMOS contact score and penetration mean/max over `clip` (see the module doc); the
+    /// per-frame penetration is appended to `per_frame`.
     fn metrics<F: SceneField + ?Sized>(
         &self,
         clip: &[f32],
         scene: &F,
         st: &mut FkState,
-    ) -> (f32, f32, f32) {
+        per_frame: &mut Vec<f32>,
+    ) -> (f32, f32, f32, f32) {
         let n = clip.len() / POSE_DIM;
         if n == 0 {
-            return (0.0, 0.0, 0.0);
+            return (0.0, 0.0, 0.0, 0.0);
         }
         self.fk.forward(clip, st);
         let j = st.joints();
+        let max_step = (1..n)
+            .map(|f| {
+                (j[f * NUM_JOINTS + joint::PELVIS] - j[(f - 1) * NUM_JOINTS + joint::PELVIS])
+                    .length()
+            })
+            .fold(0.0f32, f32::max);
         let floor = scene.floor_height();
         let mut contact = 0.0f64;
         for f in 0..n {
@@ -742,10 +933,46 @@ impl Horizon {
             self.fk.skin_frame(st, f, &self.mesh, &mut pts);
             scene.sdf_batch(&pts, &mut d, &mut g);
             let p: f32 = d.iter().map(|&x| (-x).max(0.0)).sum();
+            per_frame.push(p);
             sum += f64::from(p);
             max = max.max(p);
         }
-        ((contact / n as f64) as f32, (sum / n as f64) as f32, max)
+        (
+            (contact / n as f64) as f32,
+            (sum / n as f64) as f32,
+            max,
+            max_step,
+        )
+    }
+}
+
+/// The total guidance step of a sampling run per unit of scale: `iterations` times the sum,
+/// over the steps guidance runs on (`t >= min_t`), of `max(sigma_post^2, min_variance)`
+/// (the DIP update `mu += scale * max(sigma_post^2, min_variance) * g`, [`GuidanceConfig`]).
+pub fn guidance_budget(sched: &Schedule, g: &GuidanceConfig) -> f64 {
+    g.iterations as f64
+        * sched
+            .steps()
+            .iter()
+            .filter(|s| s.t >= g.min_t)
+            .map(|s| s.variance.max(g.min_variance))
+            .sum::<f64>()
+}
+
+/// [`guidance_budget`] of the original DIP sampler (PROBES.md): the 1000-step cosine DDPM
+/// chain, 10 iterations on every step with `t >= 10`, variance floor 0.01 (about 179.8).
+pub fn reference_guidance_budget() -> f64 {
+    match Schedule::teacher(1000) {
+        Ok(s) => guidance_budget(
+            &s,
+            &GuidanceConfig {
+                iterations: 10,
+                min_t: 10,
+                min_variance: 0.01,
+                ..GuidanceConfig::dip()
+            },
+        ),
+        Err(_) => 0.0,
     }
 }
 
@@ -794,6 +1021,34 @@ mod tests {
         // Standing on the second waypoint: both are passed, the goal is next.
         let (i, p) = pick_waypoint(&w, 0, Vec2::new(1.9, 0.0), 4.5);
         assert_eq!((i, p), (2, Vec2::new(8.0, 0.0)));
+    }
+
+    #[test]
+    fn guidance_budget_of_the_original_sampler_is_about_180_and_the_student_34x_less() {
+        // Reference computed independently with numpy (cosine schedule, s = 0.008, betas
+        // clipped at 0.999, posterior variance, 10 * sum_{t >= 10} max(var, 0.01)): 179.83.
+        let r = reference_guidance_budget();
+        assert!((r - 179.83).abs() < 0.1, "{r}");
+        // The 8-step respaced schedule with 2 iterations: sum by hand.
+        let s = Schedule::respaced(8, 1000).expect("schedule");
+        let g = GuidanceConfig::dip();
+        let manual: f64 = 2.0
+            * s.steps()
+                .iter()
+                .map(|st| st.variance.max(0.01))
+                .sum::<f64>();
+        let b = guidance_budget(&s, &g);
+        assert!((b - manual).abs() < 1e-9, "{b} vs {manual}");
+        assert!((r / b - 34.0).abs() < 2.0, "ratio {}", r / b);
+        // No iterations: no budget; the horizon then keeps the configured scale.
+        let none = GuidanceConfig { iterations: 0, ..g };
+        assert_eq!(guidance_budget(&s, &none), 0.0);
+        let hz = horizon(1, none);
+        assert_eq!(hz.guidance_scale(&s, Action::Locomotion), none.scale);
+        let hz = horizon(1, g);
+        let want = (r / b) as f32 * g.scale;
+        assert!((hz.guidance_scale(&s, Action::Locomotion) - want).abs() < 1e-4 * want);
+        assert!((hz.guidance_scale(&s, Action::Sit) - 0.1 * want).abs() < 1e-4 * want);
     }
 
     #[test]
@@ -861,11 +1116,15 @@ mod tests {
             let shape = DenoiserShape::dip(1);
             let body = BodyModel::embedded();
             let rest = body.rest_joints[joint::PELVIS];
-            // Canonical frame: floor at z = 0, so the pelvis walks at its standing height.
+            // Canonical frame: floor at z = 0, so the pelvis walks at its standing height:
+            // the rest pose with its soles (lowest mesh vertex) on the floor, as the dataset
+            // puts its floor (lowest foot joint at its rest height, docs/dataset.md) and as
+            // `Horizon::stand_height` measures it. (Measuring from the lowest JOINT instead put
+            // the toe-base joints on the floor, 1.65 cm too low: the offset the test saw.)
             let min_z = body
-                .rest_joints
+                .vertices
                 .iter()
-                .map(|j| j.z)
+                .map(|v| v.z)
                 .fold(f32::INFINITY, f32::min);
             let stand = rest.z - min_z;
             let mut clip = vec![0.0; shape.motion_len()];
@@ -986,10 +1245,9 @@ mod tests {
             "{end0}"
         );
         // Floor-at-zero canonical frames keep the walker at standing height (the old
-        // pelvis-at-origin frames lifted it 0.9 m a chunk). A 1.65 cm offset remains that is
-        // not yet explained (open in the closing note), hence 2 cm and not 1 mm.
+        // pelvis-at-origin frames lifted it 0.9 m a chunk), to float precision.
         assert!(
-            (end0.z - hz.stand_height()).abs() < 0.02,
+            (end0.z - hz.stand_height()).abs() < 1e-3,
             "{end0} vs {}",
             hz.stand_height()
         );
@@ -1052,6 +1310,7 @@ mod tests {
                     goal: PlannedGoal::Interact {
                         pelvis: Vec3::new(30.0, 0.0, 0.5),
                         facing: Some(Vec3::Y),
+                        keyframe: vec![(joint::LEFT_KNEE, Vec3::new(30.0, 0.4, 0.5))],
                     },
                 }],
             )

@@ -263,6 +263,115 @@ impl OccupancyGrid {
         (0..=n).all(|k| self.is_free(a.lerp(b, k as f32 / n as f32)))
     }
 
+    /// Free regions: a region id per cell (`u32::MAX` for cells that are not free), with the
+    /// connectivity of [`Self::find_path`] (8-connected, no corner cutting), and the cell
+    /// count of each region. Ids follow the lowest cell index of each region.
+    pub fn regions(&self) -> (Vec<u32>, Vec<usize>) {
+        let n = self.free.len();
+        let nx = self.dims.x as i32;
+        let mut id = vec![u32::MAX; n];
+        let mut sizes = Vec::new();
+        let mut stack = Vec::new();
+        for s in 0..n {
+            if !self.free[s] || id[s] != u32::MAX {
+                continue;
+            }
+            let r = sizes.len() as u32;
+            id[s] = r;
+            stack.push(s);
+            let mut count = 0usize;
+            while let Some(c) = stack.pop() {
+                count += 1;
+                let (i, j) = ((c as i32) % nx, (c as i32) / nx);
+                for &(di, dj) in &NEIGHBOURS {
+                    let (a, b) = (i + di, j + dj);
+                    if !self.free_ij(a, b)
+                        || (di != 0
+                            && dj != 0
+                            && !(self.free_ij(i + di, j) && self.free_ij(i, j + dj)))
+                    {
+                        continue;
+                    }
+                    let k = (a + nx * b) as usize;
+                    if id[k] == u32::MAX {
+                        id[k] = r;
+                        stack.push(k);
+                    }
+                }
+            }
+            sizes.push(count);
+        }
+        (id, sizes)
+    }
+
+    /// A deterministic place to start a body on: in the free region ([`Self::regions`]) of the
+    /// free cell nearest to `near` (within 1.5 m; the region a walk to `near` can use), else
+    /// in the largest free region (ties: the lowest id), the centre of the cell farthest from
+    /// every cell that is not free (the most open spot; chamfer distance with steps 1 and
+    /// sqrt 2 cells, cells outside the grid count as not free); ties go to the lowest cell
+    /// index. Returns the point and its clearance (m), or `None` without free cells.
+    pub fn open_start(&self, near: Option<Vec2>) -> Option<(Vec2, f32)> {
+        let (id, sizes) = self.regions();
+        let largest =
+            (0..sizes.len()).max_by(|&a, &b| sizes[a].cmp(&sizes[b]).then(b.cmp(&a)))? as u32;
+        let big = near
+            .and_then(|p| self.nearest_free(p, 1.5))
+            .and_then(|p| self.cell_of(p))
+            .map_or(largest, |c| id[self.idx(c)]);
+        let (nx, ny) = (self.dims.x as i32, self.dims.y as i32);
+        // Two-pass chamfer distance (in cells) to the nearest cell that is not free.
+        let inf = f32::INFINITY;
+        let mut d: Vec<f32> = self
+            .free
+            .iter()
+            .map(|&f| if f { inf } else { 0.0 })
+            .collect();
+        let at = |d: &Vec<f32>, i: i32, j: i32| {
+            if i < 0 || j < 0 || i >= nx || j >= ny {
+                0.0
+            } else {
+                d[(i + nx * j) as usize]
+            }
+        };
+        let r2 = std::f32::consts::SQRT_2;
+        for j in 0..ny {
+            for i in 0..nx {
+                let k = (i + nx * j) as usize;
+                if d[k] == 0.0 {
+                    continue;
+                }
+                let v = (at(&d, i - 1, j) + 1.0)
+                    .min(at(&d, i, j - 1) + 1.0)
+                    .min(at(&d, i - 1, j - 1) + r2)
+                    .min(at(&d, i + 1, j - 1) + r2);
+                d[k] = d[k].min(v);
+            }
+        }
+        for j in (0..ny).rev() {
+            for i in (0..nx).rev() {
+                let k = (i + nx * j) as usize;
+                if d[k] == 0.0 {
+                    continue;
+                }
+                let v = (at(&d, i + 1, j) + 1.0)
+                    .min(at(&d, i, j + 1) + 1.0)
+                    .min(at(&d, i + 1, j + 1) + r2)
+                    .min(at(&d, i - 1, j + 1) + r2);
+                d[k] = d[k].min(v);
+            }
+        }
+        let mut best: Option<(usize, f32)> = None;
+        for (k, &r) in id.iter().enumerate() {
+            if r == big && best.is_none_or(|(_, b)| d[k] > b) {
+                best = Some((k, d[k]));
+            }
+        }
+        best.map(|(k, c)| {
+            let cell = UVec2::new(k as u32 % self.dims.x, k as u32 / self.dims.x);
+            (self.centre(cell), c * self.cell)
+        })
+    }
+
     /// An 8-connected A* path from `start` to `goal`, simplified to line-of-sight waypoints.
     ///
     /// # Errors
@@ -541,6 +650,37 @@ mod tests {
         assert!(grid.is_free(Vec2::new(2.55, 1.0)));
         assert!(grid.is_free(Vec2::new(3.45, 1.0)));
         assert!(!grid.is_free(Vec2::new(3.25, 1.0)));
+    }
+
+    #[test]
+    fn open_start_is_the_most_open_free_cell_of_the_largest_region() {
+        // Closed wall: two regions, x < 2.65 (about 2.4 m wide) and x > 3.35 (about 2.4 m);
+        // with the gap they join. Either way the start is free, and on a wall-less strip
+        // the most open cell is the middle of the larger side.
+        for gap in [true, false] {
+            let grid =
+                OccupancyGrid::build(&walled_room(gap), PathParams::default()).expect("grid");
+            let (p, clear) = grid.open_start(None).expect("a start");
+            assert!(grid.is_free(p), "{p}");
+            let (id, sizes) = grid.regions();
+            assert_eq!(sizes.len(), if gap { 1 } else { 2 }, "{sizes:?}");
+            // Largest region, ties to the lowest id (the two sides are equal without the gap).
+            let big = (0..sizes.len())
+                .max_by(|&a, &b| sizes[a].cmp(&sizes[b]).then(b.cmp(&a)))
+                .expect("regions");
+            let c = grid.cell_of(p).expect("in grid");
+            assert_eq!(id[grid.idx(c)], big as u32);
+            // Clearance from the wall's inflated edge or the floor's edge: at least 0.9 m on
+            // these 2.4-3 m wide free areas.
+            assert!(clear > 0.9, "{clear} at {p}");
+            assert!((p.y - 2.0).abs() < 1.0, "{p}");
+            // Near a point on the right of the wall: a start on the right side.
+            let (q, _) = grid.open_start(Some(Vec2::new(5.0, 1.0))).expect("a start");
+            assert!(grid.is_free(q));
+            if !gap {
+                assert!(q.x > 3.1, "{q}");
+            }
+        }
     }
 
     #[test]
