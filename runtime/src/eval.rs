@@ -17,7 +17,7 @@ use dip::task::horizon::{Horizon, HorizonConfig, Outcome, SubTaskRecord};
 use dip::task::parse_task;
 use serde_json::json;
 
-use crate::demo::{DemoError, DemoOptions, resolve_tasks};
+use crate::demo::{DemoError, DemoOptions, horizon_config, resolve_tasks};
 use crate::profile::cmd::prepare;
 
 /// What `dip eval` runs.
@@ -159,10 +159,8 @@ pub fn run_eval(o: &EvalOptions) -> Result<EvalReport, DemoError> {
         let horizon = Horizon::new(
             body,
             HorizonConfig {
-                max_chunks: d.max_chunks,
-                guidance: d.guidance,
                 seed,
-                ..HorizonConfig::default()
+                ..horizon_config(d)
             },
         )?;
         let start = horizon.standing_pose(p.room.start.0, p.room.floor, p.room.start.1);
