@@ -565,7 +565,15 @@ fn approach_point(o: &RoomObject) -> Vec2 {
 /// [`DemoError::Resolve`] when the fallback fails too: an unknown object, the user target
 /// (no headset here), or a stand up / get up with nothing to stand up from.
 pub fn resolve_tasks(room: &DemoRoom, tasks: &[SubTask]) -> Result<Vec<PlannedSubTask>, DemoError> {
-    let index = match RoomIndex::build(&room.scene) {
+    let index = room_index(room);
+    resolve_tasks_with(room, index.as_ref(), tasks)
+}
+
+/// The room's goal-placement index ([`RoomIndex::build`]: supports and the walkable grid;
+/// 60-900 ms on the scanned room), or `None` with a note on stderr when it cannot be built.
+/// Build it once per room and pass it to [`resolve_tasks_with`] for every command.
+pub fn room_index(room: &DemoRoom) -> Option<RoomIndex> {
+    match RoomIndex::build(&room.scene) {
         Ok(ix) => Some(ix),
         Err(e) => {
             eprintln!(
@@ -574,13 +582,24 @@ pub fn resolve_tasks(room: &DemoRoom, tasks: &[SubTask]) -> Result<Vec<PlannedSu
             );
             None
         }
-    };
-    let stand = index.as_ref().map_or(0.9, |ix| ix.body.pelvis_height);
+    }
+}
+
+/// [`resolve_tasks`] with a prebuilt [`room_index`] (`None`: the simple box placement).
+///
+/// # Errors
+/// As [`resolve_tasks`].
+pub fn resolve_tasks_with(
+    room: &DemoRoom,
+    index: Option<&RoomIndex>,
+    tasks: &[SubTask],
+) -> Result<Vec<PlannedSubTask>, DemoError> {
+    let stand = index.map_or(0.9, |ix| ix.body.pelvis_height);
     let mut cur = room.start.0.extend(room.floor + stand);
     let mut last_object: Option<&RoomObject> = None;
     let mut out = Vec::with_capacity(tasks.len());
     for (i, t) in tasks.iter().enumerate() {
-        let placed = index.as_ref().map(|ix| (ix, place_goal(t, ix, cur)));
+        let placed = index.map(|ix| (ix, place_goal(t, ix, cur)));
         let (action, goal) = match placed {
             Some((ix, Ok(g))) => {
                 if let Some(Target::Object(n)) = &t.target {

@@ -23,7 +23,8 @@
 //!   chunk starts about when it arrives (a hold, not a jump); the shift is counted as a stall.
 //! - New command (epoch change): the history is cut at `now` (frames after it are queued
 //!   motion of the old command, now dropped), goals are resolved from the pelvis there
-//!   ([`resolve_tasks`] with the room's start moved to it), and the first chunk starts at the
+//!   ([`crate::demo::resolve_tasks_with`] on the room's index, built once, with the room's
+//!   start moved to it), and the first chunk starts at the
 //!   tail's first frame: it is in the past when it arrives, so `pose_at` shows it at once,
 //!   blending in from the displayed pose (the stream's blend window).
 //!
@@ -54,12 +55,13 @@ use dip::task::SubTask;
 use dip::task::horizon::{FailReason, Horizon, HorizonConfig, Outcome, PlannedSubTask};
 use glam::{Vec2, Vec3};
 
-use crate::demo::{DemoRoom, ProfiledDenoiser, resolve_tasks};
+use crate::demo::{DemoRoom, ProfiledDenoiser, resolve_tasks_with, room_index};
 use crate::profile::{Profiler, Stage};
 use crate::stream::{
     CHUNK_FRAMES, ChunkHeader, ChunkProducer, ChunkRequest, ChunkSource, CommandEpoch,
     MonotonicClock,
 };
+use dip::task::placement::RoomIndex;
 
 /// Queue capacity of the live stream (holds 3 chunks: one shown, one queued, one being made).
 pub const LIVE_QUEUE: usize = 4;
@@ -413,6 +415,8 @@ pub struct LiveSource<'a, D, F: ?Sized> {
     norm: &'a Normalizer,
     field: ProfiledField<'a, F>,
     room: DemoRoom,
+    /// The room's goal-placement index, built once (not per command).
+    index: Option<RoomIndex>,
     body: &'a BodyModel,
     cfg: LiveConfig,
     prof: &'a Profiler,
@@ -502,6 +506,7 @@ impl<'a, D: Denoiser, F: SceneField + ?Sized> LiveSource<'a, D, F> {
             sched,
             norm,
             field: ProfiledField::new(field),
+            index: room_index(&room),
             room,
             body,
             cfg,
@@ -606,7 +611,7 @@ impl<'a, D: Denoiser, F: SceneField + ?Sized> LiveSource<'a, D, F> {
         let t = Instant::now();
         let saved = self.room.start;
         self.room.start = (Vec2::new(pelvis.x, pelvis.y), saved.1);
-        let planned = resolve_tasks(&self.room, &p.tasks);
+        let planned = resolve_tasks_with(&self.room, self.index.as_ref(), &p.tasks);
         self.room.start = saved;
         let resolve_time = t.elapsed();
         match planned {
