@@ -92,6 +92,25 @@ fn bench(c: &mut Criterion) {
             black_box(nodes)
         })
     });
+    // Breakdown of the row above: the scene update alone, and the re-bake alone (of the
+    // same change, on a grid that already holds it).
+    g.bench_function("block_update_apply_only", |b| {
+        timed(b, "block_update_apply_only", || {
+            up = if up == 0.0 { 0.01 } else { 0.0 };
+            let mut moved = block.clone();
+            for v in &mut moved.vertices {
+                *v += Vec3::new(0.0, 0.0, up);
+            }
+            scene.apply(BlockUpdate::Update(moved)).expect("update")
+        })
+    });
+    let ch = scene
+        .apply(BlockUpdate::Update(block.clone()))
+        .expect("update");
+    grid = SdfGrid::bake(&scene, spec, tau);
+    g.bench_function("block_rebake_only", |b| {
+        timed(b, "block_rebake_only", || grid.rebake(&scene, &ch))
+    });
     eprintln!(
         "block 120: {} triangles, rebake recomputed {nodes} of the {visited} nodes in its range",
         scene.block(120).map_or(0, |b| b.triangles.len())
@@ -125,6 +144,8 @@ fn report() {
         cats.push(match *name {
             "full_bake_5cm" => "FULL BAKE",
             "block_update_rebake_5cm" => "REBAKE",
+            "block_update_apply_only" => "APPLY",
+            "block_rebake_only" => "REBAKE ONLY",
             "block_bvh_and_records" => "BLOCK BVH",
             _ => "ALL BLOCKS",
         });
