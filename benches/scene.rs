@@ -92,7 +92,30 @@ fn bench(c: &mut Criterion) {
             black_box(nodes)
         })
     });
-    // Breakdown of the row above: the scene update alone, and the re-bake alone (of the
+    // The same update on one thread, and with the pre-optimisation loop (the "before" row).
+    g.bench_function("block_update_rebake_5cm_1thread", |b| {
+        timed(b, "block_update_rebake_5cm_1thread", || {
+            up = if up == 0.0 { 0.01 } else { 0.0 };
+            let mut moved = block.clone();
+            for v in &mut moved.vertices {
+                *v += Vec3::new(0.0, 0.0, up);
+            }
+            let ch = scene.apply(BlockUpdate::Update(moved)).expect("update");
+            grid.rebake_with_threads(&scene, &ch, 1)
+        })
+    });
+    g.bench_function("block_update_rebake_5cm_before", |b| {
+        timed(b, "block_update_rebake_5cm_before", || {
+            up = if up == 0.0 { 0.01 } else { 0.0 };
+            let mut moved = block.clone();
+            for v in &mut moved.vertices {
+                *v += Vec3::new(0.0, 0.0, up);
+            }
+            let ch = scene.apply(BlockUpdate::Update(moved)).expect("update");
+            grid.rebake_reference(&scene, &ch)
+        })
+    });
+    // Breakdown of the first row: the scene update alone, and the re-bake alone (of the
     // same change, on a grid that already holds it).
     g.bench_function("block_update_apply_only", |b| {
         timed(b, "block_update_apply_only", || {
@@ -144,6 +167,8 @@ fn report() {
         cats.push(match *name {
             "full_bake_5cm" => "FULL BAKE",
             "block_update_rebake_5cm" => "REBAKE",
+            "block_update_rebake_5cm_1thread" => "REBAKE 1T",
+            "block_update_rebake_5cm_before" => "REBAKE OLD",
             "block_update_apply_only" => "APPLY",
             "block_rebake_only" => "REBAKE ONLY",
             "block_bvh_and_records" => "BLOCK BVH",

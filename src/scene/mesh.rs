@@ -365,6 +365,10 @@ pub struct Scene {
     revision: u64,
     aabb: Option<Aabb3>,
     pub(crate) top: TopLevel,
+    /// The version a block had before the latest accepted change replaced or removed it,
+    /// with that change's revision (so an incremental re-bake can tell which grid nodes
+    /// the old geometry was nearest to).
+    previous: Option<(u64, Block)>,
 }
 
 impl Scene {
@@ -389,6 +393,7 @@ impl Scene {
                 let b = Block::validate(raw)?;
                 let (id, aabb, d) = (b.id, b.aabb, b.dropped_degenerate);
                 self.blocks.insert(id, b);
+                self.previous = None;
                 (id, ChangeKind::Added, Aabb3::EMPTY, aabb, d)
             }
             BlockUpdate::Update(raw) => {
@@ -397,7 +402,9 @@ impl Scene {
                 }
                 let b = Block::validate(raw)?;
                 let (id, aabb, d) = (b.id, b.aabb, b.dropped_degenerate);
-                let old = self.blocks.insert(id, b).map_or(Aabb3::EMPTY, |o| o.aabb);
+                let prev = self.blocks.insert(id, b);
+                let old = prev.as_ref().map_or(Aabb3::EMPTY, |o| o.aabb);
+                self.previous = prev.map(|o| (self.revision + 1, o));
                 (id, ChangeKind::Updated, old, aabb, d)
             }
             BlockUpdate::Remove(id) => {
@@ -405,7 +412,9 @@ impl Scene {
                     .blocks
                     .remove(&id)
                     .ok_or(SceneError::UnknownBlock { block: id })?;
-                (id, ChangeKind::Removed, old.aabb, Aabb3::EMPTY, 0)
+                let aabb = old.aabb;
+                self.previous = Some((self.revision + 1, old));
+                (id, ChangeKind::Removed, aabb, Aabb3::EMPTY, 0)
             }
         };
         self.revision += 1;
@@ -467,6 +476,23 @@ impl Scene {
         }
         self.aabb = (!aabb.is_empty()).then_some(aabb);
         self.top = TopLevel::build(&self.blocks);
+    }
+
+    /// The version of `changed.block` from before `changed`, when `changed` is the latest
+    /// accepted change and it updated or removed that block (None otherwise: an add, or a
+    /// later change since).
+    pub fn replaced_block(&self, changed: &Changed) -> Option<&Block> {
+        match &self.previous {
+            Some((rev, b))
+                if *rev == changed.revision
+                    && *rev == self.revision
+                    && b.id == changed.block
+                    && changed.kind != ChangeKind::Added =>
+            {
+                Some(b)
+            }
+            _ => None,
+        }
     }
 
     /// The scene box (None when there are no blocks).
@@ -621,6 +647,26 @@ mod tests {
         let c = s.apply(BlockUpdate::Add(q)).expect("add");
         assert_eq!(c.dropped_degenerate, 2);
         assert_eq!(s.triangle_count(), 2);
+    }
+
+    #[test]
+    fn replaced_block_is_the_pre_change_version_for_the_latest_change_only() {
+        let mut s = Scene::new();
+        let a = s.apply(BlockUpdate::Add(quad(1, 0.0))).expect("add");
+        assert!(s.replaced_block(&a).is_none());
+        let u = s.apply(BlockUpdate::Update(quad(1, 2.0))).expect("update");
+        let old = s.replaced_block(&u).expect("old version");
+        assert_eq!(old.aabb.max.z, 0.0);
+        assert_eq!(s.block(1).expect("new").aabb.max.z, 2.0);
+        // A rejected update changes nothing; an accepted one makes the record stale.
+        let mut bad = quad(1, 5.0);
+        bad.indices[0] = 99;
+        assert!(s.apply(BlockUpdate::Update(bad)).is_err());
+        assert!(s.replaced_block(&u).is_some());
+        s.apply(BlockUpdate::Add(quad(2, 1.0))).expect("add");
+        assert!(s.replaced_block(&u).is_none());
+        let r = s.apply(BlockUpdate::Remove(1)).expect("remove");
+        assert_eq!(s.replaced_block(&r).expect("removed").aabb.max.z, 2.0);
     }
 
     #[test]

@@ -34,7 +34,7 @@ use glam::{UVec3, Vec3};
 
 use super::closest::closest_point_on_triangle;
 use super::gpu_layout::{GridParams, TriangleRecord};
-use super::mesh::{Aabb3, Changed, Scene};
+use super::mesh::{Aabb3, Block, ChangeKind, Changed, Scene};
 
 /// "No triangle within the band" in the per-node winner scratch.
 const NONE: u32 = u32::MAX;
@@ -158,7 +158,7 @@ impl SdfGrid {
 
     /// Recomputes nodes `[lo, hi)`; returns how many.
     pub fn bake_nodes(&mut self, scene: &Scene, lo: UVec3, hi: UVec3) -> usize {
-        self.scatter_bake(scene, lo, hi, None)
+        self.scatter_bake(scene, lo, hi, None, bake_threads(), MIN_PAIRS_PER_THREAD)
     }
 
     /// The node range a change can affect: its old U new box grown by tau.
@@ -174,9 +174,118 @@ impl SdfGrid {
     /// nearest triangle was not in the block before, and the block's new triangles are farther
     /// than it now, so its value cannot change (the tie rule included).
     pub fn rebake(&mut self, scene: &Scene, changed: &Changed) -> usize {
+        self.rebake_with_threads(scene, changed, bake_threads())
+    }
+
+    /// [`SdfGrid::rebake`] on at most `threads` threads (1: on the caller's thread only).
+    /// The result does not depend on `threads`.
+    pub fn rebake_with_threads(
+        &mut self,
+        scene: &Scene,
+        changed: &Changed,
+        threads: usize,
+    ) -> usize {
+        let Some(mut need) = self.need_mask(changed) else {
+            return 0;
+        };
+        let (lo, hi) = self.affected_range(changed);
+        self.refine_need(scene, changed, lo, hi, &mut need);
+        // Optimistic bound per needed node: its old distance plus a quarter voxel (and
+        // rounding slack): right when its nearest triangle was not in the block, and when the
+        // block moved away from it by less than that. A node with no triangle within its
+        // bound is scanned again with a wider one (see `scatter_bake`), so the bound changes
+        // the speed only.
+        let (s, tau) = (self.spec, self.tau);
+        let mut init = Vec::with_capacity(need.len());
+        let mut li = 0;
+        for k in lo.z..hi.z {
+            for j in lo.y..hi.y {
+                let row = s.index(0, j, k);
+                for i in lo.x..hi.x {
+                    init.push(if need[li] {
+                        let r = self.values[row + i as usize].abs() * (1.0 + 1e-6)
+                            + 1e-5
+                            + REBAKE_SLACK_VOXELS * s.voxel_size;
+                        (r * r).min(tau * tau)
+                    } else {
+                        -1.0
+                    });
+                    li += 1;
+                }
+            }
+        }
+        self.scatter_bake(scene, lo, hi, Some(init), threads, MIN_PAIRS_PER_THREAD)
+    }
+
+    /// Narrows `need` (the box test of `need_mask`) with the block's actual triangles, when
+    /// `changed` is the scene's latest change and its old version is known
+    /// ([`Scene::replaced_block`]; an add has none): a node stays needed only when some
+    /// triangle of the old or the new version is within its current |value| (+1e-5 m).
+    /// Otherwise its nearest triangle was not in the block, and none of the block's new
+    /// triangles is as close, so its value (winner, tie rule and sign) cannot change. The
+    /// distances are computed exactly as the bake computes them, and the 1e-5 m margin
+    /// covers the rounding of |value| and of the lower bounds.
+    fn refine_need(
+        &self,
+        scene: &Scene,
+        changed: &Changed,
+        lo: UVec3,
+        hi: UVec3,
+        need: &mut [bool],
+    ) {
+        if changed.revision != scene.revision() {
+            return;
+        }
+        let old = match changed.kind {
+            ChangeKind::Added => None,
+            _ => match scene.replaced_block(changed) {
+                Some(b) => Some(b),
+                None => return,
+            },
+        };
+        let blocks = old.into_iter().chain(scene.block(changed.block));
+        let (s, tau) = (self.spec, self.tau);
+        let cands = candidates(blocks, &s, tau, lo, hi);
+        let mut d2 = Vec::with_capacity(need.len());
+        let mut li = 0;
+        for k in lo.z..hi.z {
+            for j in lo.y..hi.y {
+                let row = s.index(0, j, k);
+                for i in lo.x..hi.x {
+                    d2.push(if need[li] {
+                        let r = self.values[row + i as usize].abs() + 1e-5;
+                        r * r
+                    } else {
+                        -1.0
+                    });
+                    li += 1;
+                }
+            }
+        }
+        let mut win = vec![NONE; need.len()];
+        Ctx::new(s, tau, lo, hi, &cands).scan(lo.z, hi.z, (lo, hi), &mut d2, &mut win);
+        for (n, w) in need.iter_mut().zip(&win) {
+            *n = *w != NONE;
+        }
+    }
+
+    /// The pre-optimisation re-bake (one thread, every node of each triangle's grown box
+    /// visited): the same values as [`SdfGrid::rebake`], kept as the bench's "before" row
+    /// and as a test oracle.
+    pub fn rebake_reference(&mut self, scene: &Scene, changed: &Changed) -> usize {
+        let (lo, hi) = self.affected_range(changed);
+        match self.need_mask(changed) {
+            Some(need) => self.scatter_bake_reference(scene, lo, hi, Some(&need)),
+            None => 0,
+        }
+    }
+
+    /// The nodes of the affected range (local index, x fastest) that `rebake` recomputes;
+    /// None when the range is empty.
+    fn need_mask(&self, changed: &Changed) -> Option<Vec<bool>> {
         let (lo, hi) = self.affected_range(changed);
         if lo.cmpge(hi).any() {
-            return 0;
+            return None;
         }
         let s = self.spec;
         let (old, new) = (changed.old_aabb, changed.new_aabb);
@@ -192,7 +301,7 @@ impl SdfGrid {
                 }
             }
         }
-        self.scatter_bake(scene, lo, hi, Some(&need))
+        Some(need)
     }
 
     /// Bakes nodes `[lo, hi)` (those with `need[local index]` when given, x fastest within
@@ -206,8 +315,121 @@ impl SdfGrid {
     /// outside all grown boxes and keeps `+tau`. The closest point of each node's winner is
     /// recomputed at the end for the pseudo-normal sign.
     ///
+    /// `init` (region-local, x fastest; all tau^2 when None) is each node's starting bound
+    /// on d^2: -1 for a node not to bake (every box lower bound, >= 0, rejects it), else at
+    /// most tau^2. A bound below tau^2 is optimistic: the scan then finds the lexicographic
+    /// minimum among the triangles within it, which is the global one whenever any triangle
+    /// is within it; a node left with no triangle under an optimistic bound is scanned again
+    /// with a wider one (doubled distance plus a voxel, up to tau^2), only against the
+    /// triangles near such nodes. So the bound changes the speed only.
+    ///
+    /// The work is split into z slabs of about equal cost, one per thread (up to
+    /// `threads`, and at least `min_pairs` estimated (triangle, node) pairs per thread): a node's value depends only on the triangles, so the slabs are
+    /// independent and the result does not depend on the split. Within a slab, a triangle
+    /// skips the rows whose (y, z) box distance alone exceeds tau, and the nodes of a row
+    /// outside the x interval where its box distance can be within tau (see [`row_span`]);
+    /// the nodes it does test go through the same tests, in the same float operations, as a
+    /// plain loop over the grown box, so every node keeps the same winner.
+    ///
     /// [`TriangleId`]: crate::scene::bvh::TriangleId
     fn scatter_bake(
+        &mut self,
+        scene: &Scene,
+        lo: UVec3,
+        hi: UVec3,
+        init: Option<Vec<f32>>,
+        threads: usize,
+        min_pairs: u64,
+    ) -> usize {
+        let hi = hi.min(self.spec.dims);
+        if lo.cmpge(hi).any() {
+            return 0;
+        }
+        let s = self.spec;
+        let tau = self.tau;
+        let ext = hi - lo;
+        let n = ext.x as usize * ext.y as usize * ext.z as usize;
+        let mut best_d2 = match init {
+            Some(v) => {
+                assert_eq!(v.len(), n, "one initial bound per node of the region");
+                v
+            }
+            None => vec![tau * tau; n],
+        };
+        let mut best_r = vec![NONE; n];
+        let cands = candidates(scene.blocks(), &s, tau, lo, hi);
+        // Cost of each node plane: the (x, y) extent of every triangle range crossing it.
+        let mut cost = vec![0u64; ext.z as usize];
+        for c in &cands {
+            let e = c.thi - c.tlo;
+            for k in c.tlo.z..c.thi.z {
+                cost[(k - lo.z) as usize] += u64::from(e.x) * u64::from(e.y);
+            }
+        }
+        let total: u64 = cost.iter().sum();
+        let threads = threads
+            .max(1)
+            .min(ext.z as usize)
+            .min((total / min_pairs.max(1)).max(1) as usize);
+        // Slab boundaries (local planes) at equal shares of the cost.
+        let mut cuts = vec![0u32];
+        let mut acc = 0u64;
+        for (z, &c) in cost.iter().enumerate() {
+            acc += c;
+            let share = total * cuts.len() as u64 / threads as u64;
+            if cuts.len() < threads && acc >= share && z + 1 < ext.z as usize {
+                cuts.push(z as u32 + 1);
+            }
+        }
+        cuts.push(ext.z);
+        let plane_local = ext.x as usize * ext.y as usize;
+        let plane_grid = s.dims.x as usize * s.dims.y as usize;
+        let ctx = Ctx::new(s, tau, lo, hi, &cands);
+        // Carve the scratch and the grid planes into one disjoint piece per slab.
+        let mut slabs = Vec::with_capacity(cuts.len() - 1);
+        let (mut d2_rest, mut r_rest) = (&mut best_d2[..], &mut best_r[..]);
+        let (_, mut v_rest) = self.values.split_at_mut(lo.z as usize * plane_grid);
+        for w in cuts.windows(2) {
+            let planes = (w[1] - w[0]) as usize;
+            let (d2, d2r) = d2_rest.split_at_mut(planes * plane_local);
+            let (r, rr) = r_rest.split_at_mut(planes * plane_local);
+            let (v, vr) = v_rest.split_at_mut(planes * plane_grid);
+            (d2_rest, r_rest, v_rest) = (d2r, rr, vr);
+            slabs.push((lo.z + w[0], lo.z + w[1], d2, r, v));
+        }
+        if slabs.len() == 1 {
+            let (z0, z1, d2, r, v) = slabs.pop().expect("one slab");
+            return ctx.slab(z0, z1, d2, r, v);
+        }
+        std::thread::scope(|sc| {
+            let ctx = &ctx;
+            let mut rest = slabs.into_iter();
+            let first = rest.next().expect("two slabs or more");
+            let handles: Vec<_> = rest
+                .map(|(z0, z1, d2, r, v)| sc.spawn(move || ctx.slab(z0, z1, d2, r, v)))
+                .collect();
+            let (z0, z1, d2, r, v) = first;
+            let mut written = ctx.slab(z0, z1, d2, r, v);
+            for h in handles {
+                written += h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+            }
+            written
+        })
+    }
+
+    /// The plain loop of [`SdfGrid::scatter_bake`] (one thread, every node of each grown box,
+    /// the same tests in the same float operations): the reference it must equal bit for bit.
+    ///
+    /// Every triangle whose box grown by tau (and one node, for rounding) touches the region
+    /// is visited in (block id, index) order and tested against the nodes of that grown box;
+    /// each node keeps the first strictly smaller squared distance (the first one within
+    /// tau^2 when it has none), i.e. the lexicographic min of (d^2, [`TriangleId`]) that
+    /// [`Scene::closest_point`] returns. A node farther than tau from every triangle lies
+    /// outside all grown boxes and keeps `+tau`. The closest point of each node's winner is
+    /// recomputed at the end for the pseudo-normal sign.
+    ///
+    /// [`TriangleId`]: crate::scene::bvh::TriangleId
+    fn scatter_bake_reference(
         &mut self,
         scene: &Scene,
         lo: UVec3,
@@ -320,6 +542,315 @@ impl SdfGrid {
     #[inline]
     pub fn at(&self, i: u32, j: u32, k: u32) -> f32 {
         self.values[self.spec.index(i, j, k)]
+    }
+}
+
+/// Threads a bake uses by default: the machine's available parallelism.
+pub fn bake_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Below this many (triangle, node) pairs per thread a bake stays on one thread (a thread
+/// costs tens of microseconds to start).
+const MIN_PAIRS_PER_THREAD: u64 = 200_000;
+
+/// One triangle of a scatter bake: its corners, face normal, box and node range (the
+/// box grown by tau + one node, clipped to the region being baked).
+struct Cand<'a> {
+    rec: &'a TriangleRecord,
+    a: Vec3,
+    b: Vec3,
+    c: Vec3,
+    nrm: Vec3,
+    tmin: Vec3,
+    tmax: Vec3,
+    tlo: UVec3,
+    thi: UVec3,
+}
+
+/// The triangles whose grown box touches nodes `[lo, hi)`, in (block id, index) order: the
+/// position in this list is the tie-break id.
+fn candidates<'a>(
+    blocks: impl Iterator<Item = &'a Block>,
+    s: &GridSpec,
+    tau: f32,
+    lo: UVec3,
+    hi: UVec3,
+) -> Vec<Cand<'a>> {
+    let region = Aabb3 {
+        min: s.position(lo.x, lo.y, lo.z),
+        max: s.position(hi.x - 1, hi.y - 1, hi.z - 1),
+    };
+    let grow = tau + s.voxel_size;
+    let mut out = Vec::new();
+    for blk in blocks {
+        if !blk.aabb.expanded(grow).intersects(&region) {
+            continue;
+        }
+        for r in &blk.records {
+            let (a, b, c) = (r.vertex(0), r.vertex(1), r.vertex(2));
+            let (tmin, tmax) = (a.min(b).min(c), a.max(b).max(c));
+            let (tlo, thi) = s.node_range(
+                Aabb3 {
+                    min: tmin,
+                    max: tmax,
+                }
+                .expanded(grow),
+            );
+            let (tlo, thi) = (tlo.max(lo), thi.min(hi));
+            if tlo.cmpge(thi).any() {
+                continue;
+            }
+            out.push(Cand {
+                rec: r,
+                a,
+                b,
+                c,
+                nrm: r.normal(0),
+                tmin,
+                tmax,
+                tlo,
+                thi,
+            });
+        }
+    }
+    out
+}
+
+/// `max(max(lo - p, p - hi), 0)`, the per-axis box distance, with the comparisons of glam's
+/// `Vec3::max` (so it has the bits of `(tmin - p).max(p - tmax).max(Vec3::ZERO)`).
+#[inline(always)]
+fn axis_gap(lo: f32, hi: f32, p: f32) -> f32 {
+    let (l, h) = (lo - p, p - hi);
+    let m = if l > h { l } else { h };
+    if m > 0.0 { m } else { 0.0 }
+}
+
+/// What every slab of one scatter bake shares.
+struct Ctx<'a> {
+    s: GridSpec,
+    tau: f32,
+    lo: UVec3,
+    hi: UVec3,
+    cands: &'a [Cand<'a>],
+    /// x coordinate of every node column of the region (`origin.x + h * i`, the bits of
+    /// `GridSpec::position`), padded by `LANES` so a full lane group can always be read.
+    px: Vec<f32>,
+}
+
+/// The per-row maxima of a scan's bounds are refreshed once the (triangle, row) visits
+/// since the last refresh, times LANES, exceed this many times the slab's node count (so
+/// refreshing, one pass over the slab, costs a small fraction of the scan).
+const ROW_MAX_REFRESH: usize = 8;
+
+/// The optimistic bound of a re-baked node is its old |value| plus this many voxels (see
+/// `rebake_with_threads`).
+const REBAKE_SLACK_VOXELS: f32 = 0.25;
+
+/// Nodes of a row tested at once by the box lower bound.
+const LANES: usize = 16;
+
+impl<'a> Ctx<'a> {
+    fn new(s: GridSpec, tau: f32, lo: UVec3, hi: UVec3, cands: &'a [Cand<'a>]) -> Ctx<'a> {
+        Ctx {
+            s,
+            tau,
+            lo,
+            hi,
+            cands,
+            px: (lo.x..hi.x + LANES as u32)
+                .map(|i| s.origin.x + s.voxel_size * i as f32)
+                .collect(),
+        }
+    }
+
+    /// Bakes grid planes `[z0, z1)` of the region: `d2` / `win` are the slab's part of the
+    /// scratch (region-local, x fastest), `values` the grid's planes `z0..z1`. Returns the
+    /// number of nodes written.
+    fn slab(&self, z0: u32, z1: u32, d2: &mut [f32], win: &mut [u32], values: &mut [f32]) -> usize {
+        let mut only = (self.lo.with_z(z0), self.hi.with_z(z1));
+        let mut written = 0;
+        loop {
+            self.scan(z0, z1, only, d2, win);
+            let (w, retry) = self.finish(z0, z1, d2, win, values);
+            written += w;
+            match retry {
+                Some(r) => only = r,
+                None => return written,
+            }
+        }
+    }
+
+    /// The triangle loop over slab planes `[z0, z1)`, for the triangles whose node range
+    /// meets `only` (a node box holding every node still to bake).
+    fn scan(&self, z0: u32, z1: u32, only: (UVec3, UVec3), d2: &mut [f32], win: &mut [u32]) {
+        let (s, lo, hi) = (&self.s, self.lo, self.hi);
+        let (o, h) = (s.origin, s.voxel_size);
+        let ext = hi - lo;
+        let (nx, ny) = (ext.x as usize, ext.y as usize);
+        // Largest bound of each row (-1 for a row with nothing to bake): a row whose (y, z)
+        // box distance alone exceeds it is skipped whole. Bounds only shrink, so a stale
+        // maximum is still an upper bound; it is refreshed now and then (ROW_MAX_REFRESH).
+        let mut row_max = vec![0.0f32; (z1 - z0) as usize * ny];
+        let refresh = |row_max: &mut [f32], d2: &[f32]| {
+            for (m, r) in row_max.iter_mut().zip(d2.chunks_exact(nx)) {
+                // Eight running maxima (vectorised), then their maximum.
+                let mut acc = [-1.0f32; 8];
+                let mut it = r.chunks_exact(8);
+                for c in &mut it {
+                    for (a, &b) in acc.iter_mut().zip(c) {
+                        *a = if b > *a { b } else { *a };
+                    }
+                }
+                for (a, &b) in acc.iter_mut().zip(it.remainder()) {
+                    *a = if b > *a { b } else { *a };
+                }
+                *m = acc.iter().fold(-1.0f32, |a, &b| if b > a { b } else { a });
+            }
+        };
+        refresh(&mut row_max, d2);
+        let mut since = 0;
+        for (id, c) in self.cands.iter().enumerate() {
+            if c.tlo.cmpge(only.1).any() || only.0.cmpge(c.thi).any() {
+                continue;
+            }
+            let (ka, kb) = (c.tlo.z.max(z0), c.thi.z.min(z1));
+            if ka >= kb {
+                continue;
+            }
+            since += (kb - ka) as usize * (c.thi.y - c.tlo.y) as usize;
+            if since * LANES > ROW_MAX_REFRESH * d2.len() {
+                refresh(&mut row_max, d2);
+                since = 0;
+            }
+            for k in ka..kb {
+                let pz = o.z + h * k as f32;
+                let gz = axis_gap(c.tmin.z, c.tmax.z, pz);
+                let ez2 = gz * gz;
+                let tz = (pz - c.a.z) * c.nrm.z;
+                for j in c.tlo.y..c.thi.y {
+                    let py = o.y + h * j as f32;
+                    let gy = axis_gap(c.tmin.y, c.tmax.y, py);
+                    let ey2 = gy * gy;
+                    // (gx^2 + ey2) + ez2 >= ey2 + ez2 for every node of the row (rounding
+                    // is monotone), so no node of the row passes the box test below.
+                    if ey2 + ez2 > row_max[(k - z0) as usize * ny + (j - lo.y) as usize] {
+                        continue;
+                    }
+                    let ty = (py - c.a.y) * c.nrm.y;
+                    let row = ((k - z0) as usize * ny + (j - lo.y) as usize) * nx;
+                    let first = (c.tlo.x - lo.x) as usize;
+                    let len = (c.thi.x - c.tlo.x) as usize;
+                    let mut t0 = 0;
+                    while t0 < len {
+                        let n = (len - t0).min(LANES);
+                        let (b, xb) = (row + first + t0, first + t0);
+                        // Box lower bound of LANES nodes at once (branch-free, vectorised);
+                        // lanes past the row are masked off below.
+                        let mut m = match (
+                            <&[f32; LANES]>::try_from(d2.get(b..b + LANES).unwrap_or(&[])),
+                            <&[f32; LANES]>::try_from(&self.px[xb..xb + LANES]),
+                        ) {
+                            (Ok(bd), Ok(px)) => {
+                                let mut m = 0u32;
+                                for t in 0..LANES {
+                                    let gx = axis_gap(c.tmin.x, c.tmax.x, px[t]);
+                                    m |= u32::from((gx * gx + ey2) + ez2 <= bd[t]) << t;
+                                }
+                                m
+                            }
+                            _ => {
+                                let mut m = 0u32;
+                                for t in 0..n {
+                                    let gx = axis_gap(c.tmin.x, c.tmax.x, self.px[xb + t]);
+                                    m |= u32::from((gx * gx + ey2) + ez2 <= d2[b + t]) << t;
+                                }
+                                m
+                            }
+                        };
+                        m &= (1u32 << n) - 1;
+                        while m != 0 {
+                            let t = m.trailing_zeros() as usize;
+                            m &= m - 1;
+                            let li = b + t;
+                            let bd = d2[li];
+                            let px = self.px[xb + t];
+                            // Then the plane distance, with slack for rounding.
+                            let pd = ((px - c.a.x) * c.nrm.x + ty) + tz;
+                            if pd * pd > bd * 1.0001 + 1e-10 {
+                                continue;
+                            }
+                            let p = Vec3::new(px, py, pz);
+                            let (q, _) = closest_point_on_triangle(p, c.a, c.b, c.c);
+                            let dd = (p - q).length_squared();
+                            if dd < bd || (win[li] == NONE && dd <= bd) {
+                                d2[li] = dd;
+                                win[li] = id as u32;
+                            }
+                        }
+                        t0 += LANES;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Writes the values of the slab's baked nodes and marks them done (-1). A node whose
+    /// optimistic bound held no triangle gets a wider bound instead (tau^2 at most), for
+    /// another scan: returns the nodes written and the node box of those left, if any.
+    fn finish(
+        &self,
+        z0: u32,
+        z1: u32,
+        d2: &mut [f32],
+        win: &mut [u32],
+        values: &mut [f32],
+    ) -> (usize, Option<(UVec3, UVec3)>) {
+        let (s, lo, hi) = (&self.s, self.lo, self.hi);
+        let tau2 = self.tau * self.tau;
+        let ext = hi - lo;
+        let (nx, ny) = (ext.x as usize, ext.y as usize);
+        let (mut rlo, mut rhi) = (UVec3::MAX, UVec3::ZERO);
+        let mut written = 0;
+        for k in z0..z1 {
+            for j in lo.y..hi.y {
+                let row = ((k - z0) as usize * ny + (j - lo.y) as usize) * nx;
+                for i in lo.x..hi.x {
+                    let li = row + (i - lo.x) as usize;
+                    let bd = d2[li];
+                    if bd < 0.0 {
+                        continue;
+                    }
+                    let t = win[li];
+                    if t == NONE && bd < tau2 {
+                        // Widen the bound (at least doubling the distance, so a node needs
+                        // a few rounds at most) and scan again.
+                        let r = 2.0 * bd.sqrt() + s.voxel_size;
+                        d2[li] = (r * r).min(tau2);
+                        let u = UVec3::new(i, j, k);
+                        (rlo, rhi) = (rlo.min(u), rhi.max(u + UVec3::ONE));
+                        continue;
+                    }
+                    let ix = s.index(i, j, k - z0);
+                    values[ix] = if t == NONE {
+                        self.tau
+                    } else {
+                        let p = s.position(i, j, k);
+                        let c = &self.cands[t as usize];
+                        let (q, f) = closest_point_on_triangle(p, c.a, c.b, c.c);
+                        let sign = if (p - q).dot(c.rec.normal(f)) < 0.0 {
+                            -1.0
+                        } else {
+                            1.0
+                        };
+                        sign * bd.sqrt().min(self.tau)
+                    };
+                    d2[li] = -1.0;
+                    written += 1;
+                }
+            }
+        }
+        (written, (rlo.cmplt(rhi).all()).then_some((rlo, rhi)))
     }
 }
 
@@ -492,6 +1023,152 @@ mod tests {
             }
         }
         assert!(n > 1000 && band > 1000, "{n} nodes, {band} in band");
+    }
+
+    #[test]
+    fn sliced_threaded_bounded_scatter_bake_equals_the_plain_reference_loop() {
+        // Random triangles of mixed sizes (a few large ones spanning many rows) in four
+        // blocks: the lane masks, the row skipping, every z-slab split (1 to 7 threads, no
+        // minimum work per thread) and optimistic starting bounds (rescanned when too small)
+        // give the plain loop's values bit for bit, on the whole grid, on a sub-range, and
+        // with a need mask.
+        let mut s = 77u64;
+        let mut sc = Scene::new();
+        for id in 0..4u64 {
+            let mut vertices = Vec::new();
+            let mut indices = Vec::new();
+            for t in 0..40u32 {
+                let c = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 1.5;
+                let size = if t % 13 == 0 { 1.2 } else { 0.2 };
+                for _ in 0..3 {
+                    vertices
+                        .push(c + (Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) - 0.5) * size);
+                }
+                indices.extend([3 * t, 3 * t + 1, 3 * t + 2]);
+            }
+            sc.apply(BlockUpdate::Add(RawBlock {
+                id,
+                origin: "random".into(),
+                vertices,
+                indices,
+            }))
+            .expect("add");
+        }
+        let tau = 0.2;
+        let spec = GridSpec::around(sc.aabb().expect("box"), 0.07, 0.25);
+        let ext = spec.dims;
+        let ranges = [
+            (UVec3::ZERO, ext),
+            (
+                UVec3::new(3, 5, 2),
+                UVec3::new(ext.x - 4, ext.y - 1, ext.z - 3),
+            ),
+        ];
+        for (lo, hi) in ranges {
+            let e = hi - lo;
+            let need: Vec<bool> = (0..e.x * e.y * e.z).map(|_| lcg(&mut s) < 0.6).collect();
+            for mask in [None, Some(&need[..])] {
+                let mut want = SdfGrid {
+                    spec,
+                    tau,
+                    values: vec![f32::NAN; spec.len()],
+                };
+                let n_want = want.scatter_bake_reference(&sc, lo, hi, mask);
+                assert!(n_want > 1000);
+                // Starting bounds: tau^2 (or -1 where masked off); then random optimistic
+                // ones, many too small (no triangle within: those nodes are rescanned).
+                let plain: Vec<f32> = (0..need.len())
+                    .map(|li| match mask {
+                        Some(m) if !m[li] => -1.0,
+                        _ => tau * tau,
+                    })
+                    .collect();
+                let optimistic: Vec<f32> = plain
+                    .iter()
+                    .map(|&b| if b < 0.0 { b } else { b * lcg(&mut s).powi(3) })
+                    .collect();
+                for (threads, init) in [1, 2, 3, 7]
+                    .into_iter()
+                    .flat_map(|t| [(t, plain.clone()), (t, optimistic.clone())])
+                {
+                    let mut got = SdfGrid {
+                        spec,
+                        tau,
+                        values: vec![f32::NAN; spec.len()],
+                    };
+                    let n = got.scatter_bake(&sc, lo, hi, Some(init), threads, 0);
+                    assert_eq!(n, n_want);
+                    let diff = got
+                        .values
+                        .iter()
+                        .zip(&want.values)
+                        .filter(|(a, b)| a.to_bits() != b.to_bits())
+                        .count();
+                    assert_eq!(
+                        diff,
+                        0,
+                        "{threads} threads, range {lo}..{hi}, mask {}",
+                        mask.is_some()
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn hololens_block_rebake_equals_the_full_bake_for_small_and_large_moves_and_removal() {
+        // Block 120 of the real scan moved 1 cm (within the optimistic bound), 20 cm (nodes
+        // rescanned with wider bounds), then removed and added back: after each, the
+        // re-bake equals a full bake of the grid bit for bit, recomputes fewer nodes than
+        // the box test alone (`rebake_reference`, which gives the same values), and the
+        // same on one thread as on several.
+        let Some(path) = crate::scene::load::shared_data_path(
+            "scenes/mrtk_hololens_office/ExampleSpatialMesh.room",
+        ) else {
+            eprintln!("skipped: shared data not found");
+            return;
+        };
+        let raw = crate::scene::room::load_room(&path).expect("load");
+        let block = raw[120].clone();
+        let (mut sc, errs) = Scene::from_blocks(raw);
+        assert!(errs.is_empty(), "{errs:?}");
+        let tau = 0.3;
+        let b = sc.block(block.id).expect("block").aabb;
+        let spec = GridSpec::around(b, 0.05, 0.8);
+        let mut g = SdfGrid::bake(&sc, spec, tau);
+        let moved = |dz: f32| {
+            let mut m = block.clone();
+            for v in &mut m.vertices {
+                v.z += dz;
+            }
+            BlockUpdate::Update(m)
+        };
+        let updates = [
+            moved(0.01),
+            moved(0.21),
+            BlockUpdate::Remove(block.id),
+            BlockUpdate::Add(block.clone()),
+        ];
+        for u in updates {
+            let before = g.clone();
+            let ch = sc.apply(u).expect("apply");
+            let n = g.rebake(&sc, &ch);
+            let mut one = before.clone();
+            assert_eq!(one.rebake_with_threads(&sc, &ch, 1), n);
+            let mut by_box = before.clone();
+            let n_box = by_box.rebake_reference(&sc, &ch);
+            assert!(n < n_box, "{:?}: {n} of {n_box}", ch.kind);
+            let full = SdfGrid::bake(&sc, spec, tau);
+            for (name, got) in [("rebake", &g), ("1 thread", &one), ("box test", &by_box)] {
+                let diff = got
+                    .values
+                    .iter()
+                    .zip(&full.values)
+                    .filter(|(a, b)| a.to_bits() != b.to_bits())
+                    .count();
+                assert_eq!(diff, 0, "{name} after {:?}", ch.kind);
+            }
+        }
     }
 
     #[test]
