@@ -189,7 +189,7 @@ impl SdfGrid {
             return 0;
         };
         let (lo, hi) = self.affected_range(changed);
-        self.refine_need(scene, changed, lo, hi, &mut need);
+        self.refine_need(scene, changed, lo, hi, &mut need, threads);
         // Optimistic bound per needed node: its old distance plus a quarter voxel (and
         // rounding slack): right when its nearest triangle was not in the block, and when the
         // block moved away from it by less than that. A node with no triangle within its
@@ -232,6 +232,7 @@ impl SdfGrid {
         lo: UVec3,
         hi: UVec3,
         need: &mut [bool],
+        threads: usize,
     ) {
         if changed.revision != scene.revision() {
             return;
@@ -263,7 +264,20 @@ impl SdfGrid {
             }
         }
         let mut win = vec![NONE; need.len()];
-        Ctx::new(s, tau, lo, hi, &cands).scan(lo.z, hi.z, (lo, hi), &mut d2, &mut win);
+        let cuts = slab_cuts(&cands, lo, hi - lo, threads, MIN_PAIRS_PER_THREAD);
+        let ctx = Ctx::new(s, tau, lo, hi, &cands);
+        run_slabs(
+            &ctx,
+            &cuts,
+            &mut d2,
+            &mut win,
+            &mut [],
+            0,
+            |ctx, z0, z1, d, r, _| {
+                ctx.scan(z0, z1, (ctx.lo.with_z(z0), ctx.hi.with_z(z1)), d, r, true);
+                0
+            },
+        );
         for (n, w) in need.iter_mut().zip(&win) {
             *n = *w != NONE;
         }
@@ -358,63 +372,19 @@ impl SdfGrid {
         };
         let mut best_r = vec![NONE; n];
         let cands = candidates(scene.blocks(), &s, tau, lo, hi);
-        // Cost of each node plane: the (x, y) extent of every triangle range crossing it.
-        let mut cost = vec![0u64; ext.z as usize];
-        for c in &cands {
-            let e = c.thi - c.tlo;
-            for k in c.tlo.z..c.thi.z {
-                cost[(k - lo.z) as usize] += u64::from(e.x) * u64::from(e.y);
-            }
-        }
-        let total: u64 = cost.iter().sum();
-        let threads = threads
-            .max(1)
-            .min(ext.z as usize)
-            .min((total / min_pairs.max(1)).max(1) as usize);
-        // Slab boundaries (local planes) at equal shares of the cost.
-        let mut cuts = vec![0u32];
-        let mut acc = 0u64;
-        for (z, &c) in cost.iter().enumerate() {
-            acc += c;
-            let share = total * cuts.len() as u64 / threads as u64;
-            if cuts.len() < threads && acc >= share && z + 1 < ext.z as usize {
-                cuts.push(z as u32 + 1);
-            }
-        }
-        cuts.push(ext.z);
-        let plane_local = ext.x as usize * ext.y as usize;
-        let plane_grid = s.dims.x as usize * s.dims.y as usize;
+        let cuts = slab_cuts(&cands, lo, ext, threads, min_pairs);
         let ctx = Ctx::new(s, tau, lo, hi, &cands);
-        // Carve the scratch and the grid planes into one disjoint piece per slab.
-        let mut slabs = Vec::with_capacity(cuts.len() - 1);
-        let (mut d2_rest, mut r_rest) = (&mut best_d2[..], &mut best_r[..]);
-        let (_, mut v_rest) = self.values.split_at_mut(lo.z as usize * plane_grid);
-        for w in cuts.windows(2) {
-            let planes = (w[1] - w[0]) as usize;
-            let (d2, d2r) = d2_rest.split_at_mut(planes * plane_local);
-            let (r, rr) = r_rest.split_at_mut(planes * plane_local);
-            let (v, vr) = v_rest.split_at_mut(planes * plane_grid);
-            (d2_rest, r_rest, v_rest) = (d2r, rr, vr);
-            slabs.push((lo.z + w[0], lo.z + w[1], d2, r, v));
-        }
-        if slabs.len() == 1 {
-            let (z0, z1, d2, r, v) = slabs.pop().expect("one slab");
-            return ctx.slab(z0, z1, d2, r, v);
-        }
-        std::thread::scope(|sc| {
-            let ctx = &ctx;
-            let mut rest = slabs.into_iter();
-            let first = rest.next().expect("two slabs or more");
-            let handles: Vec<_> = rest
-                .map(|(z0, z1, d2, r, v)| sc.spawn(move || ctx.slab(z0, z1, d2, r, v)))
-                .collect();
-            let (z0, z1, d2, r, v) = first;
-            let mut written = ctx.slab(z0, z1, d2, r, v);
-            for h in handles {
-                written += h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
-            }
-            written
-        })
+        let plane_grid = s.dims.x as usize * s.dims.y as usize;
+        let (_, values) = self.values.split_at_mut(lo.z as usize * plane_grid);
+        run_slabs(
+            &ctx,
+            &cuts,
+            &mut best_d2,
+            &mut best_r,
+            values,
+            plane_grid,
+            |ctx, z0, z1, d2, r, v| ctx.slab(z0, z1, d2, r, v),
+        )
     }
 
     /// The plain loop of [`SdfGrid::scatter_bake`] (one thread, every node of each grown box,
@@ -554,6 +524,86 @@ pub fn bake_threads() -> usize {
 /// costs tens of microseconds to start).
 const MIN_PAIRS_PER_THREAD: u64 = 200_000;
 
+/// Slab boundaries (region-local planes, from 0 to `ext.z`) at about equal shares of the
+/// work, the (x, y) extent of every triangle range crossing each plane: one slab per thread,
+/// up to `threads` and at least `min_pairs` estimated pairs each.
+fn slab_cuts(
+    cands: &[Cand<'_>],
+    lo: UVec3,
+    ext: UVec3,
+    threads: usize,
+    min_pairs: u64,
+) -> Vec<u32> {
+    let mut cost = vec![0u64; ext.z as usize];
+    for c in cands {
+        let e = c.thi - c.tlo;
+        for k in c.tlo.z..c.thi.z {
+            cost[(k - lo.z) as usize] += u64::from(e.x) * u64::from(e.y);
+        }
+    }
+    let total: u64 = cost.iter().sum();
+    let threads = threads
+        .max(1)
+        .min(ext.z as usize)
+        .min((total / min_pairs.max(1)).max(1) as usize);
+    let mut cuts = vec![0u32];
+    let mut acc = 0u64;
+    for (z, &c) in cost.iter().enumerate() {
+        acc += c;
+        let share = total * cuts.len() as u64 / threads as u64;
+        if cuts.len() < threads && acc >= share && z + 1 < ext.z as usize {
+            cuts.push(z as u32 + 1);
+        }
+    }
+    cuts.push(ext.z);
+    cuts
+}
+
+/// Runs `f` on every slab of `cuts`, each on its own thread but the first (on the
+/// caller's): `d2` / `win` are carved into the slabs' region-local planes, `values` (the
+/// grid from the region's first plane on; may be empty with `plane_grid` 0) into their
+/// grid planes. Returns the sum of `f`'s results.
+fn run_slabs<F>(
+    ctx: &Ctx<'_>,
+    cuts: &[u32],
+    d2: &mut [f32],
+    win: &mut [u32],
+    values: &mut [f32],
+    plane_grid: usize,
+    f: F,
+) -> usize
+where
+    F: Fn(&Ctx<'_>, u32, u32, &mut [f32], &mut [u32], &mut [f32]) -> usize + Sync,
+{
+    let plane_local = (ctx.hi.x - ctx.lo.x) as usize * (ctx.hi.y - ctx.lo.y) as usize;
+    let z = ctx.lo.z;
+    let mut slabs = Vec::with_capacity(cuts.len() - 1);
+    let (mut d2_rest, mut r_rest, mut v_rest) = (d2, win, values);
+    for w in cuts.windows(2) {
+        let planes = (w[1] - w[0]) as usize;
+        let (d, dr) = d2_rest.split_at_mut(planes * plane_local);
+        let (r, rr) = r_rest.split_at_mut(planes * plane_local);
+        let (v, vr) = v_rest.split_at_mut(planes * plane_grid);
+        (d2_rest, r_rest, v_rest) = (dr, rr, vr);
+        slabs.push((z + w[0], z + w[1], d, r, v));
+    }
+    let f = &f;
+    std::thread::scope(|sc| {
+        let mut it = slabs.into_iter();
+        let Some((z0, z1, d, r, v)) = it.next() else {
+            return 0;
+        };
+        let handles: Vec<_> = it
+            .map(|(z0, z1, d, r, v)| sc.spawn(move || f(ctx, z0, z1, d, r, v)))
+            .collect();
+        let mut n = f(ctx, z0, z1, d, r, v);
+        for h in handles {
+            n += h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+        }
+        n
+    })
+}
+
 /// One triangle of a scatter bake: its corners, face normal, box and node range (the
 /// box grown by tau + one node, clipped to the region being baked).
 struct Cand<'a> {
@@ -671,7 +721,7 @@ impl<'a> Ctx<'a> {
         let mut only = (self.lo.with_z(z0), self.hi.with_z(z1));
         let mut written = 0;
         loop {
-            self.scan(z0, z1, only, d2, win);
+            self.scan(z0, z1, only, d2, win, false);
             let (w, retry) = self.finish(z0, z1, d2, win, values);
             written += w;
             match retry {
@@ -682,33 +732,59 @@ impl<'a> Ctx<'a> {
     }
 
     /// The triangle loop over slab planes `[z0, z1)`, for the triangles whose node range
-    /// meets `only` (a node box holding every node still to bake).
-    fn scan(&self, z0: u32, z1: u32, only: (UVec3, UVec3), d2: &mut [f32], win: &mut [u32]) {
+    /// meets `only` (a node box holding every node still to bake). With `any`, a node only
+    /// needs some triangle within its bound (its winner is then one such, not the nearest).
+    ///
+    /// Skipping: the largest bound of each plane, row and tile (LANES nodes of a row,
+    /// aligned to the region; -1 where nothing is to bake) is kept; a plane, row or tile
+    /// whose box distance to the triangle (a lower bound of every node's, rounding being
+    /// monotone) exceeds it cannot hold a node passing the box test, and is skipped whole.
+    /// Bounds only shrink, so stale maxima are still upper bounds; they are refreshed now
+    /// and then (ROW_MAX_REFRESH).
+    fn scan(
+        &self,
+        z0: u32,
+        z1: u32,
+        only: (UVec3, UVec3),
+        d2: &mut [f32],
+        win: &mut [u32],
+        any: bool,
+    ) {
         let (s, lo, hi) = (&self.s, self.lo, self.hi);
         let (o, h) = (s.origin, s.voxel_size);
         let ext = hi - lo;
         let (nx, ny) = (ext.x as usize, ext.y as usize);
-        // Largest bound of each row (-1 for a row with nothing to bake): a row whose (y, z)
-        // box distance alone exceeds it is skipped whole. Bounds only shrink, so a stale
-        // maximum is still an upper bound; it is refreshed now and then (ROW_MAX_REFRESH).
-        let mut row_max = vec![0.0f32; (z1 - z0) as usize * ny];
-        let refresh = |row_max: &mut [f32], d2: &[f32]| {
-            for (m, r) in row_max.iter_mut().zip(d2.chunks_exact(nx)) {
-                // Eight running maxima (vectorised), then their maximum.
-                let mut acc = [-1.0f32; 8];
-                let mut it = r.chunks_exact(8);
-                for c in &mut it {
-                    for (a, &b) in acc.iter_mut().zip(c) {
-                        *a = if b > *a { b } else { *a };
+        let nt = nx.div_ceil(LANES);
+        let rows = (z1 - z0) as usize * ny;
+        let mut tile_max = vec![0.0f32; rows * nt];
+        // Padded by one lane group, so LANES rows can always be read at once (the padding
+        // is -1: such rows never pass).
+        let mut row_max = vec![-1.0f32; rows + LANES];
+        let mut ey2s: Vec<f32> = Vec::new();
+        let mut plane_max = vec![0.0f32; (z1 - z0) as usize];
+        let fmax = |a: f32, b: f32| if b > a { b } else { a };
+        let refresh =
+            |tile_max: &mut [f32], row_max: &mut [f32], plane_max: &mut [f32], d2: &[f32]| {
+                for ((tm, rm), r) in tile_max
+                    .chunks_exact_mut(nt)
+                    .zip(row_max.iter_mut())
+                    .zip(d2.chunks_exact(nx))
+                {
+                    for (m, t) in tm.iter_mut().zip(r.chunks(LANES)) {
+                        // Running maxima per lane (vectorised), then their maximum.
+                        let mut acc = [-1.0f32; LANES];
+                        for (a, &b) in acc.iter_mut().zip(t) {
+                            *a = fmax(*a, b);
+                        }
+                        *m = acc.iter().fold(-1.0f32, |a, &b| fmax(a, b));
                     }
+                    *rm = tm.iter().fold(-1.0f32, |a, &b| fmax(a, b));
                 }
-                for (a, &b) in acc.iter_mut().zip(it.remainder()) {
-                    *a = if b > *a { b } else { *a };
+                for (pm, r) in plane_max.iter_mut().zip(row_max[..rows].chunks_exact(ny)) {
+                    *pm = r.iter().fold(-1.0f32, |a, &b| fmax(a, b));
                 }
-                *m = acc.iter().fold(-1.0f32, |a, &b| if b > a { b } else { a });
-            }
-        };
-        refresh(&mut row_max, d2);
+            };
+        refresh(&mut tile_max, &mut row_max, &mut plane_max, d2);
         let mut since = 0;
         for (id, c) in self.cands.iter().enumerate() {
             if c.tlo.cmpge(only.1).any() || only.0.cmpge(c.thi).any() {
@@ -720,75 +796,109 @@ impl<'a> Ctx<'a> {
             }
             since += (kb - ka) as usize * (c.thi.y - c.tlo.y) as usize;
             if since * LANES > ROW_MAX_REFRESH * d2.len() {
-                refresh(&mut row_max, d2);
+                refresh(&mut tile_max, &mut row_max, &mut plane_max, d2);
                 since = 0;
             }
+            let first = (c.tlo.x - lo.x) as usize;
+            let end = (c.thi.x - lo.x) as usize;
+            // (y) box distance of each row of the range, padded with +inf to whole lane
+            // groups (a padded lane never passes).
+            let nj = (c.thi.y - c.tlo.y) as usize;
+            ey2s.clear();
+            ey2s.extend((c.tlo.y..c.thi.y).map(|j| {
+                let g = axis_gap(c.tmin.y, c.tmax.y, o.y + h * j as f32);
+                g * g
+            }));
+            ey2s.resize(nj.div_ceil(LANES) * LANES, f32::INFINITY);
             for k in ka..kb {
                 let pz = o.z + h * k as f32;
                 let gz = axis_gap(c.tmin.z, c.tmax.z, pz);
                 let ez2 = gz * gz;
+                if ez2 > plane_max[(k - z0) as usize] {
+                    continue;
+                }
                 let tz = (pz - c.a.z) * c.nrm.z;
-                for j in c.tlo.y..c.thi.y {
-                    let py = o.y + h * j as f32;
-                    let gy = axis_gap(c.tmin.y, c.tmax.y, py);
-                    let ey2 = gy * gy;
-                    // (gx^2 + ey2) + ez2 >= ey2 + ez2 for every node of the row (rounding
-                    // is monotone), so no node of the row passes the box test below.
-                    if ey2 + ez2 > row_max[(k - z0) as usize * ny + (j - lo.y) as usize] {
-                        continue;
+                let r0 = (k - z0) as usize * ny + (c.tlo.y - lo.y) as usize;
+                for jc in (0..nj).step_by(LANES) {
+                    // Rows whose (y, z) box distance is within their maximum, LANES at once:
+                    // (gx^2 + ey2) + ez2 >= ey2 + ez2 for every node of a row.
+                    let mut rm = 0u32;
+                    if let (Ok(e), Ok(m)) = (
+                        <&[f32; LANES]>::try_from(&ey2s[jc..jc + LANES]),
+                        <&[f32; LANES]>::try_from(&row_max[r0 + jc..r0 + jc + LANES]),
+                    ) {
+                        for t in 0..LANES {
+                            rm |= u32::from(e[t] + ez2 <= m[t]) << t;
+                        }
                     }
-                    let ty = (py - c.a.y) * c.nrm.y;
-                    let row = ((k - z0) as usize * ny + (j - lo.y) as usize) * nx;
-                    let first = (c.tlo.x - lo.x) as usize;
-                    let len = (c.thi.x - c.tlo.x) as usize;
-                    let mut t0 = 0;
-                    while t0 < len {
-                        let n = (len - t0).min(LANES);
-                        let (b, xb) = (row + first + t0, first + t0);
-                        // Box lower bound of LANES nodes at once (branch-free, vectorised);
-                        // lanes past the row are masked off below.
-                        let mut m = match (
-                            <&[f32; LANES]>::try_from(d2.get(b..b + LANES).unwrap_or(&[])),
-                            <&[f32; LANES]>::try_from(&self.px[xb..xb + LANES]),
-                        ) {
-                            (Ok(bd), Ok(px)) => {
-                                let mut m = 0u32;
-                                for t in 0..LANES {
-                                    let gx = axis_gap(c.tmin.x, c.tmax.x, px[t]);
-                                    m |= u32::from((gx * gx + ey2) + ez2 <= bd[t]) << t;
-                                }
-                                m
-                            }
-                            _ => {
-                                let mut m = 0u32;
-                                for t in 0..n {
-                                    let gx = axis_gap(c.tmin.x, c.tmax.x, self.px[xb + t]);
-                                    m |= u32::from((gx * gx + ey2) + ez2 <= d2[b + t]) << t;
-                                }
-                                m
-                            }
-                        };
-                        m &= (1u32 << n) - 1;
-                        while m != 0 {
-                            let t = m.trailing_zeros() as usize;
-                            m &= m - 1;
-                            let li = b + t;
-                            let bd = d2[li];
-                            let px = self.px[xb + t];
-                            // Then the plane distance, with slack for rounding.
-                            let pd = ((px - c.a.x) * c.nrm.x + ty) + tz;
-                            if pd * pd > bd * 1.0001 + 1e-10 {
+                    while rm != 0 {
+                        let jt = rm.trailing_zeros() as usize;
+                        rm &= rm - 1;
+                        let (j, ey2) = (c.tlo.y + (jc + jt) as u32, ey2s[jc + jt]);
+                        let py = o.y + h * j as f32;
+                        let r = r0 + jc + jt;
+                        let ty = (py - c.a.y) * c.nrm.y;
+                        let row = r * nx;
+                        for tile in first / LANES..end.div_ceil(LANES) {
+                            let xb = tile * LANES;
+                            // Box distance to the tile's x interval: at most each node's gx.
+                            let (pf, pl) = (self.px[xb], self.px[xb + LANES - 1]);
+                            let tg = {
+                                let (l, r) = (c.tmin.x - pl, pf - c.tmax.x);
+                                let m = if l > r { l } else { r };
+                                if m > 0.0 { m } else { 0.0 }
+                            };
+                            if (tg * tg + ey2) + ez2 > tile_max[r * nt + tile] {
                                 continue;
                             }
-                            let p = Vec3::new(px, py, pz);
-                            let (q, _) = closest_point_on_triangle(p, c.a, c.b, c.c);
-                            let dd = (p - q).length_squared();
-                            if dd < bd || (win[li] == NONE && dd <= bd) {
-                                d2[li] = dd;
-                                win[li] = id as u32;
+                            let b = row + xb;
+                            // Box lower bound of LANES nodes at once (branch-free, vectorised);
+                            // lanes outside the triangle's range are masked off below.
+                            let mut m = match (
+                                <&[f32; LANES]>::try_from(d2.get(b..b + LANES).unwrap_or(&[])),
+                                <&[f32; LANES]>::try_from(&self.px[xb..xb + LANES]),
+                            ) {
+                                (Ok(bd), Ok(px)) => {
+                                    let mut m = 0u32;
+                                    for t in 0..LANES {
+                                        let gx = axis_gap(c.tmin.x, c.tmax.x, px[t]);
+                                        m |= u32::from((gx * gx + ey2) + ez2 <= bd[t]) << t;
+                                    }
+                                    m
+                                }
+                                _ => {
+                                    let mut m = 0u32;
+                                    for t in 0..(nx - xb).min(LANES) {
+                                        let gx = axis_gap(c.tmin.x, c.tmax.x, self.px[xb + t]);
+                                        m |= u32::from((gx * gx + ey2) + ez2 <= d2[b + t]) << t;
+                                    }
+                                    m
+                                }
+                            };
+                            let (t_lo, t_hi) = (first.max(xb) - xb, end.min(xb + LANES) - xb);
+                            m &= (u32::MAX >> (32 - t_hi)) & !((1u32 << t_lo) - 1);
+                            while m != 0 {
+                                let t = m.trailing_zeros() as usize;
+                                m &= m - 1;
+                                let li = b + t;
+                                let bd = d2[li];
+                                let px = self.px[xb + t];
+                                // Then the plane distance, with slack for rounding.
+                                let pd = ((px - c.a.x) * c.nrm.x + ty) + tz;
+                                if pd * pd > bd * 1.0001 + 1e-10 {
+                                    continue;
+                                }
+                                let p = Vec3::new(px, py, pz);
+                                let (q, _) = closest_point_on_triangle(p, c.a, c.b, c.c);
+                                let dd = (p - q).length_squared();
+                                if dd < bd || (win[li] == NONE && dd <= bd) {
+                                    // With `any` the first triangle within the bound is
+                                    // enough: -1 takes the node out of the scan.
+                                    d2[li] = if any { -1.0 } else { dd };
+                                    win[li] = id as u32;
+                                }
                             }
                         }
-                        t0 += LANES;
                     }
                 }
             }
