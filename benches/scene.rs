@@ -3,7 +3,13 @@
 //! - `full_bake_5cm`: one full CPU bake of the whole scan at 5 cm, tau 0.3 m (its number is
 //!   the time from a loaded scene to a complete grid; guards the BVH closest-point cost).
 //! - `block_update_rebake_5cm`: apply one block update (block 120 moved 1 cm up) and re-bake
-//!   only the nodes it can affect; the issue's target for the faster path is <= 10 ms.
+//!   only the nodes it can affect; the issue's target for the faster path is <= 10 ms. Uses
+//!   all cores (`SdfGrid::rebake`); `_1thread` is the same on one thread, `_before` the
+//!   pre-optimisation loop (`SdfGrid::rebake_reference`: box need test, every node of each
+//!   triangle's grown box), all on the same change in the same run.
+//! - `block_update_rebake_5cm_move20cm`: extra row, moves of 20 cm (past the optimistic
+//!   per-node bound, so part of the nodes are scanned twice).
+//! - `block_update_apply_only` / `block_rebake_only`: the two halves of the first row.
 //! - `block_bvh_and_records`: validating + building records/BVH for that block alone.
 //! - `scene_build_all_blocks`: validating + building all 247 blocks and the top level (what a
 //!   global rebuild per change would cost, against the per-block rebuild above).
@@ -34,15 +40,39 @@ fn record(name: &'static str, iters: u64, total: Duration) {
     }
 }
 
-/// `b.iter` that also records the time per iteration of every sample.
+/// CPU time (user + system, all threads) and iterations of each bench, for the report.
+static CPU: Mutex<Vec<(&'static str, f64, u64)>> = Mutex::new(Vec::new());
+
+/// This process's CPU time so far in seconds, all threads (/proc/self/stat utime + stime,
+/// in clock ticks of 1/100 s); None where it cannot be read.
+fn process_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &s[s.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let (u, k): (f64, f64) = (f.get(11)?.parse().ok()?, f.get(12)?.parse().ok()?);
+    Some((u + k) / 100.0)
+}
+
+/// `b.iter` that also records the time per iteration of every sample, and the CPU time.
 fn timed<O>(b: &mut criterion::Bencher<'_>, name: &'static str, mut f: impl FnMut() -> O) {
     b.iter_custom(|iters| {
+        let c0 = process_cpu_s();
         let t = Instant::now();
         for _ in 0..iters {
             black_box(f());
         }
         let e = t.elapsed();
         record(name, iters, e);
+        if let (Some(c0), Some(c1)) = (c0, process_cpu_s()) {
+            let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
+            match c.iter_mut().find(|(n, _, _)| *n == name) {
+                Some((_, s, n)) => {
+                    *s += c1 - c0;
+                    *n += iters;
+                }
+                None => c.push((name, c1 - c0, iters)),
+            }
+        }
         e
     })
 }
@@ -115,6 +145,27 @@ fn bench(c: &mut Criterion) {
             grid.rebake_reference(&scene, &ch)
         })
     });
+    // Extra row (not the target): moves of 20 cm, beyond the optimistic bound of a
+    // re-baked node (old |value| + h/4), so the nodes the block moved away from are scanned
+    // again with wider bounds.
+    let mut far = 0.0f32;
+    g.bench_function("block_update_rebake_5cm_move20cm", |b| {
+        timed(b, "block_update_rebake_5cm_move20cm", || {
+            far = if far == 0.0 { 0.2 } else { 0.0 };
+            let mut moved = block.clone();
+            for v in &mut moved.vertices {
+                *v += Vec3::new(0.0, 0.0, far);
+            }
+            let ch = scene.apply(BlockUpdate::Update(moved)).expect("update");
+            grid.rebake(&scene, &ch)
+        })
+    });
+    if far != 0.0 {
+        let ch = scene
+            .apply(BlockUpdate::Update(block.clone()))
+            .expect("update");
+        grid.rebake(&scene, &ch);
+    }
     // Breakdown of the first row: the scene update alone, and the re-bake alone (of the
     // same change, on a grid that already holds it).
     g.bench_function("block_update_apply_only", |b| {
@@ -151,24 +202,47 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
+/// The first three fields of /proc/loadavg ("?" where it cannot be read).
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
+}
+
+static LOAD_START: Mutex<String> = Mutex::new(String::new());
+
 fn report() {
+    let load_start = LOAD_START.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let load_end = load_average();
+    let threads = dip::scene::sdf::bake_threads();
     let s = SAMPLES.lock().unwrap_or_else(|e| e.into_inner());
     if s.is_empty() {
         return;
     }
-    let mut table = String::from("| bench (CPU) | median ms | samples |\n|---|---:|---:|\n");
+    let cpu = CPU.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let mut table = String::from(
+        "| bench (CPU path) | median wall ms | samples | CPU ms per iteration (all threads) |\n\
+         |---|---:|---:|---:|\n",
+    );
     let mut cats = Vec::new();
     let mut vals = Vec::new();
     for (name, v) in s.iter() {
         let mut v = v.clone();
         v.sort();
         let med = v[v.len() / 2].as_secs_f64() * 1e3;
-        table.push_str(&format!("| {name} | {med:.3} | {} |\n", v.len()));
+        let c = cpu
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .map_or("?".into(), |(_, s, n)| {
+                format!("{:.1}", s * 1e3 / *n as f64)
+            });
+        table.push_str(&format!("| {name} | {med:.3} | {} | {c} |\n", v.len()));
         cats.push(match *name {
             "full_bake_5cm" => "FULL BAKE",
             "block_update_rebake_5cm" => "REBAKE",
             "block_update_rebake_5cm_1thread" => "REBAKE 1T",
             "block_update_rebake_5cm_before" => "REBAKE OLD",
+            "block_update_rebake_5cm_move20cm" => "REBAKE 20CM",
             "block_update_apply_only" => "APPLY",
             "block_rebake_only" => "REBAKE ONLY",
             "block_bvh_and_records" => "BLOCK BVH",
@@ -186,7 +260,9 @@ fn report() {
             out.join("scene.md"),
             format!(
                 "# scene bench (CPU path)\n\nCommand: `cargo bench -p dip --bench scene` \
-                 (HoloLens scan, 5 cm, tau 0.3 m). Medians of criterion's samples.\n\n{table}"
+                 (HoloLens scan, 5 cm, tau 0.3 m). Medians of criterion's samples. \
+                 {threads} threads available; load average (1, 5, 15 min) {load_start} at \
+                 the start, {load_end} at the end.\n\n{table}"
             ),
         )?;
         let series = plot::Series {
@@ -206,6 +282,7 @@ fn report() {
 criterion_group!(benches, bench);
 
 fn main() {
+    *LOAD_START.lock().unwrap_or_else(|e| e.into_inner()) = load_average();
     benches();
     Criterion::default().configure_from_args().final_summary();
     report();

@@ -718,7 +718,22 @@ impl<'a> Ctx<'a> {
     /// scratch (region-local, x fastest), `values` the grid's planes `z0..z1`. Returns the
     /// number of nodes written.
     fn slab(&self, z0: u32, z1: u32, d2: &mut [f32], win: &mut [u32], values: &mut [f32]) -> usize {
-        let mut only = (self.lo.with_z(z0), self.hi.with_z(z1));
+        // Only the triangles whose range meets the box of the nodes to bake.
+        let (lo, ext) = (self.lo, self.hi - self.lo);
+        let (mut a, mut b) = (UVec3::MAX, UVec3::ZERO);
+        for (li, _) in d2.iter().enumerate().filter(|(_, d)| **d >= 0.0) {
+            let (nx, ny) = (ext.x as usize, ext.y as usize);
+            let u = UVec3::new(
+                (li % nx) as u32,
+                ((li / nx) % ny) as u32,
+                (li / (nx * ny)) as u32,
+            ) + lo.with_z(z0);
+            (a, b) = (a.min(u), b.max(u + UVec3::ONE));
+        }
+        if a.cmpge(b).any() {
+            return 0;
+        }
+        let mut only = (a, b);
         let mut written = 0;
         loop {
             self.scan(z0, z1, only, d2, win, false);
