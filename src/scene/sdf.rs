@@ -799,7 +799,19 @@ impl<'a> Ctx<'a> {
                     *pm = r.iter().fold(-1.0f32, |a, &b| fmax(a, b));
                 }
             };
+        // The tile maxima again, tile-major (one padded block of rows per tile), so the
+        // rows of one tile column are contiguous for the LANES-rows-at-once test below.
+        let rows_p = rows + LANES;
+        let mut tile_rows = vec![-1.0f32; nt * rows_p];
+        let transpose = |tile_max: &[f32], tile_rows: &mut [f32]| {
+            for (r, tm) in tile_max.chunks_exact(nt).enumerate() {
+                for (t, &m) in tm.iter().enumerate() {
+                    tile_rows[t * rows_p + r] = m;
+                }
+            }
+        };
         refresh(&mut tile_max, &mut row_max, &mut plane_max, d2);
+        transpose(&tile_max, &mut tile_rows);
         let mut since = 0;
         for (id, c) in self.cands.iter().enumerate() {
             if c.tlo.cmpge(only.1).any() || only.0.cmpge(c.thi).any() {
@@ -812,10 +824,12 @@ impl<'a> Ctx<'a> {
             since += (kb - ka) as usize * (c.thi.y - c.tlo.y) as usize;
             if since * LANES > ROW_MAX_REFRESH * d2.len() {
                 refresh(&mut tile_max, &mut row_max, &mut plane_max, d2);
+                transpose(&tile_max, &mut tile_rows);
                 since = 0;
             }
             let first = (c.tlo.x - lo.x) as usize;
             let end = (c.thi.x - lo.x) as usize;
+            let (t_first, t_last) = (first / LANES, (end - 1) / LANES);
             // (y) box distance of each row of the range, padded with +inf to whole lane
             // groups (a padded lane never passes).
             let nj = (c.thi.y - c.tlo.y) as usize;
@@ -837,13 +851,25 @@ impl<'a> Ctx<'a> {
                 for jc in (0..nj).step_by(LANES) {
                     // Rows whose (y, z) box distance is within their maximum, LANES at once:
                     // (gx^2 + ey2) + ez2 >= ey2 + ez2 for every node of a row.
+                    // A range within two tiles is tested against those tiles' maxima only.
                     let mut rm = 0u32;
-                    if let (Ok(e), Ok(m)) = (
+                    let rs = r0 + jc..r0 + jc + LANES;
+                    let (ma, mb) = if t_last - t_first <= 1 {
+                        (
+                            &tile_rows[t_first * rows_p..][rs.clone()],
+                            &tile_rows[t_last * rows_p..][rs],
+                        )
+                    } else {
+                        (&row_max[rs.clone()], &row_max[rs])
+                    };
+                    if let (Ok(e), Ok(ma), Ok(mb)) = (
                         <&[f32; LANES]>::try_from(&ey2s[jc..jc + LANES]),
-                        <&[f32; LANES]>::try_from(&row_max[r0 + jc..r0 + jc + LANES]),
+                        <&[f32; LANES]>::try_from(ma),
+                        <&[f32; LANES]>::try_from(mb),
                     ) {
                         for t in 0..LANES {
-                            rm |= u32::from(e[t] + ez2 <= m[t]) << t;
+                            let m = if ma[t] > mb[t] { ma[t] } else { mb[t] };
+                            rm |= u32::from(e[t] + ez2 <= m) << t;
                         }
                     }
                     while rm != 0 {
