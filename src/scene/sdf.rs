@@ -604,6 +604,36 @@ where
     })
 }
 
+/// [`GridSpec::node_range`] of the box `[min, max]` (non-empty, finite), with floor and
+/// ceil by integer truncation (exact below 2^31 nodes; no libm call per triangle).
+#[inline]
+fn node_range_fast(s: &GridSpec, min: Vec3, max: Vec3) -> (UVec3, UVec3) {
+    let lo = (min - s.origin) / s.voxel_size;
+    let hi = (max - s.origin) / s.voxel_size;
+    let dims = s.dims.as_vec3();
+    let ceil = |v: f32| {
+        let t = v as i32 as f32;
+        if t < v { t + 1.0 } else { t }
+    };
+    let floor = |v: f32| {
+        let t = v as i32 as f32;
+        if t > v { t - 1.0 } else { t }
+    };
+    let clamp = |v: f32, d: f32| if v > 0.0 { if v < d { v } else { d } } else { 0.0 } as u32;
+    (
+        UVec3::new(
+            clamp(ceil(lo.x), dims.x),
+            clamp(ceil(lo.y), dims.y),
+            clamp(ceil(lo.z), dims.z),
+        ),
+        UVec3::new(
+            clamp(floor(hi.x) + 1.0, dims.x),
+            clamp(floor(hi.y) + 1.0, dims.y),
+            clamp(floor(hi.z) + 1.0, dims.z),
+        ),
+    )
+}
+
 /// One triangle of a scatter bake: its corners, face normal, box and node range (the
 /// box grown by tau + one node, clipped to the region being baked).
 struct Cand<'a> {
@@ -640,13 +670,7 @@ fn candidates<'a>(
         for r in &blk.records {
             let (a, b, c) = (r.vertex(0), r.vertex(1), r.vertex(2));
             let (tmin, tmax) = (a.min(b).min(c), a.max(b).max(c));
-            let (tlo, thi) = s.node_range(
-                Aabb3 {
-                    min: tmin,
-                    max: tmax,
-                }
-                .expanded(grow),
-            );
+            let (tlo, thi) = node_range_fast(s, tmin - Vec3::splat(grow), tmax + Vec3::splat(grow));
             let (tlo, thi) = (tlo.max(lo), thi.min(hi));
             if tlo.cmpge(thi).any() {
                 continue;
@@ -1338,6 +1362,33 @@ mod tests {
         g.bake_nodes(&sc, lo, hi);
         let full = SdfGrid::bake(&sc, spec, 0.3);
         assert!(g.values != full.values);
+    }
+
+    #[test]
+    fn fast_node_range_equals_node_range() {
+        let spec = GridSpec {
+            origin: Vec3::new(-3.1, 0.7, -1.3),
+            voxel_size: 0.05,
+            dims: UVec3::new(90, 70, 50),
+        };
+        let mut s = 3u64;
+        for _ in 0..20_000 {
+            let c = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 8.0 - 4.0;
+            let e = Vec3::new(lcg(&mut s), lcg(&mut s), lcg(&mut s)) * 0.6;
+            // Corners on node positions too (exact integers after the division).
+            let (min, max) = if lcg(&mut s) < 0.2 {
+                let p = spec.position(7, 9, 11);
+                (p, p + e)
+            } else {
+                (c - e, c + e)
+            };
+            let b = Aabb3 { min, max };
+            assert_eq!(
+                node_range_fast(&spec, min, max),
+                spec.node_range(b),
+                "{b:?}"
+            );
+        }
     }
 
     #[test]
