@@ -712,9 +712,11 @@ struct Ctx<'a> {
     px: Vec<f32>,
 }
 
-/// The per-row maxima of a scan's bounds are refreshed once the (triangle, row) visits
-/// since the last refresh, times LANES, exceed this many times the slab's node count (so
-/// refreshing, one pass over the slab, costs a small fraction of the scan).
+/// The plane, row and tile maxima of a scan's bounds are refreshed (one pass over the
+/// slab) once the (triangle, row) visits since the last refresh, times LANES, exceed this
+/// many times the slab's node count, and the bounds lowered since exceed the node count
+/// over this: so refreshing costs a small fraction of the scan, and is skipped where the
+/// bounds hardly move (a re-bake starting from tight bounds).
 const ROW_MAX_REFRESH: usize = 8;
 
 /// The optimistic bound of a re-baked node is its old |value| plus this many voxels (see
@@ -836,7 +838,8 @@ impl<'a> Ctx<'a> {
         };
         refresh(&mut tile_max, &mut row_max, &mut plane_max, d2);
         transpose(&tile_max, &mut tile_rows);
-        let mut since = 0;
+        // Bounds lowered, and (triangle, row) visits, since the last refresh.
+        let (mut since, mut visits) = (0usize, 0usize);
         for (id, c) in self.cands.iter().enumerate() {
             if c.tlo.cmpge(only.1).any() || only.0.cmpge(c.thi).any() {
                 continue;
@@ -845,11 +848,11 @@ impl<'a> Ctx<'a> {
             if ka >= kb {
                 continue;
             }
-            since += (kb - ka) as usize * (c.thi.y - c.tlo.y) as usize;
-            if since * LANES > ROW_MAX_REFRESH * d2.len() {
+            visits += (kb - ka) as usize * (c.thi.y - c.tlo.y) as usize;
+            if visits * LANES > ROW_MAX_REFRESH * d2.len() && since * ROW_MAX_REFRESH > d2.len() {
                 refresh(&mut tile_max, &mut row_max, &mut plane_max, d2);
                 transpose(&tile_max, &mut tile_rows);
-                since = 0;
+                (since, visits) = (0, 0);
             }
             let first = (c.tlo.x - lo.x) as usize;
             let end = (c.thi.x - lo.x) as usize;
@@ -961,6 +964,7 @@ impl<'a> Ctx<'a> {
                                     // enough: -1 takes the node out of the scan.
                                     d2[li] = if any { -1.0 } else { dd };
                                     win[li] = id as u32;
+                                    since += 1;
                                 }
                             }
                         }
