@@ -238,15 +238,15 @@ fn report() {
             });
         table.push_str(&format!("| {name} | {med:.3} | {} | {c} |\n", v.len()));
         cats.push(match *name {
-            "full_bake_5cm" => "FULL BAKE",
+            "full_bake_5cm" => "FULL",
             "block_update_rebake_5cm" => "REBAKE",
-            "block_update_rebake_5cm_1thread" => "REBAKE 1T",
-            "block_update_rebake_5cm_before" => "REBAKE OLD",
-            "block_update_rebake_5cm_move20cm" => "REBAKE 20CM",
+            "block_update_rebake_5cm_1thread" => "1 THR",
+            "block_update_rebake_5cm_before" => "OLD",
+            "block_update_rebake_5cm_move20cm" => "20CM",
             "block_update_apply_only" => "APPLY",
-            "block_rebake_only" => "REBAKE ONLY",
-            "block_bvh_and_records" => "BLOCK BVH",
-            _ => "ALL BLOCKS",
+            "block_rebake_only" => "ONLY",
+            "block_bvh_and_records" => "BVH",
+            _ => "ALL",
         });
         vals.push(med);
     }
@@ -262,7 +262,11 @@ fn report() {
                 "# scene bench (CPU path)\n\nCommand: `cargo bench -p dip --bench scene` \
                  (HoloLens scan, 5 cm, tau 0.3 m). Medians of criterion's samples. \
                  {threads} threads available; load average (1, 5, 15 min) {load_start} at \
-                 the start, {load_end} at the end.\n\n{table}"
+                 the start, {load_end} at the end.\n\n{table}\nChart labels (scene.png): FULL = \
+                 full_bake_5cm, REBAKE = block_update_rebake_5cm, 1 THR = its 1-thread row, \
+                 OLD = its pre-optimisation row, 20CM = the 20 cm move, APPLY = \
+                 block_update_apply_only, ONLY = block_rebake_only, BVH = \
+                 block_bvh_and_records, ALL = scene_build_all_blocks.\n"
             ),
         )?;
         let series = plot::Series {
