@@ -28,7 +28,16 @@
 //! [`SdfGrid::rebake`] visits the voxels inside `(old box U new box)` grown by `tau` (the
 //! query itself only considers triangles within `tau` of each voxel, i.e. those of blocks
 //! whose box is within `tau` of that region), and recomputes those whose current |value| does
-//! not rule the block out (see `rebake`). Voxels outside are untouched and still exact.
+//! not rule the block out: first by the block's boxes, then (when the change is the scene's
+//! latest, [`Scene::replaced_block`]) by the old and new block triangles themselves. Each
+//! recomputed node starts from an optimistic bound (its old |value| plus a quarter voxel),
+//! widened for the nodes that find no triangle within it. Voxels outside are untouched and
+//! still exact; the result equals a full bake bit for bit (tested).
+//!
+//! # Threads
+//! Bakes split the node range into z slabs of about equal work, one thread each (all
+//! available cores by default; [`SdfGrid::rebake_with_threads`] picks); a node depends only
+//! on the triangles, so the values do not depend on the split.
 
 use glam::{UVec3, Vec3};
 
@@ -172,7 +181,9 @@ impl SdfGrid {
     /// Within the affected range a node is skipped when both the block's old and new boxes are
     /// farther from it than its current |value| (plus 1e-5 m of slack for rounding): then its
     /// nearest triangle was not in the block before, and the block's new triangles are farther
-    /// than it now, so its value cannot change (the tie rule included).
+    /// than it now, so its value cannot change (the tie rule included). When `changed` is the
+    /// scene's latest change the same test is then made with the block's old and new
+    /// triangles (`refine_need`), which skips most of the rest. Uses all available cores.
     pub fn rebake(&mut self, scene: &Scene, changed: &Changed) -> usize {
         self.rebake_with_threads(scene, changed, bake_threads())
     }
