@@ -526,9 +526,11 @@ impl SdfGrid {
     }
 }
 
-/// Threads a bake uses by default: the machine's available parallelism.
+/// Threads a bake uses by default: the machine's available parallelism (read once: the
+/// query reads cgroup files, tens of microseconds).
 pub fn bake_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    static N: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *N.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
 /// Below this many (triangle, node) pairs per thread a bake stays on one thread (a thread
