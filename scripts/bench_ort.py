@@ -162,7 +162,7 @@ def main(argv=None) -> int:
         res["ort"]["bwd"] = ort_times(bw, bfeeds, a.runs)
         res["flops"]["fwdres"] = graph_flops(fr)
         res["flops"]["bwd"] = graph_flops(bw)
-    out = a.out or "/tmp"
+    out = os.path.abspath(a.out or "/tmp")  # cargo runs the bench in runtime/
     os.makedirs(out, exist_ok=True)
     jpath = os.path.join(out, "ort.json")
     with open(jpath, "w") as f:
