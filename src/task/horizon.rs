@@ -290,7 +290,8 @@ pub struct ChunkRecord {
     /// The chunk's goal frame (canonical chunk frame index: walk, the hint frame; sit/lie,
     /// the first frame the goal acts on).
     pub goal_frame: usize,
-    /// The rewards of the chosen sample (unweighted terms and the weighted total).
+    /// The rewards of the chosen sample (unweighted terms and the weighted total; all zero
+    /// when [`HorizonConfig::metrics`] is off).
     pub rewards: crate::reward::RewardBreakdown,
 }
 
@@ -728,11 +729,15 @@ impl Horizon {
 
                 let t_b = Instant::now();
                 sampler.result_poses(norm, best, &mut chunk);
-                let rewards = {
+                // The chosen sample's reward terms, for the record (a diagnostic like the
+                // metrics: skipped with them, e.g. by a live producer).
+                let rewards = if self.cfg.metrics {
                     use crate::diffusion::guidance::RewardFn;
                     let mut g = vec![0.0f32; chunk.len()];
                     reward.evaluate(&chunk, &mut g);
                     *reward.last()
+                } else {
+                    crate::reward::RewardBreakdown::default()
                 };
                 tf.inverse().apply_clip(&mut chunk, self.rest_pelvis);
                 let tail_w = poses[first * POSE_DIM..].to_vec();
