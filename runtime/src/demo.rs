@@ -22,7 +22,7 @@ use dip::body::skeleton::{JOINT_NAMES, PARENTS, joint};
 use dip::body::{BodyModel, NUM_JOINTS};
 use dip::diffusion::denoiser::{Denoiser, DenoiserError, DenoiserInput, DenoiserShape};
 use dip::diffusion::guidance::GuidanceConfig;
-use dip::diffusion::schedule::{ScheduleError, load_schedule_json};
+use dip::diffusion::schedule::{Normalizer, Schedule, ScheduleError, load_schedule_json};
 use dip::motion::pose;
 use dip::motion::rotation::aa_to_quat;
 use dip::reward::Action as PriorAction;
@@ -880,28 +880,42 @@ fn timed<R>(
     r
 }
 
-/// Runs the demo: the task in the room, summary, timings, glTF and filmstrip.
+/// What `dip demo`, `dip eval` and `dip profile` set up before the long-horizon loop.
+#[derive(Debug)]
+pub struct Prepared {
+    /// The room.
+    pub room: DemoRoom,
+    /// Its SDF on the scene backend.
+    pub field: SceneCompute,
+    /// The sampler's schedule.
+    pub sched: Schedule,
+    /// The motion normalisation.
+    pub norm: Normalizer,
+    /// The prior.
+    pub den: TractDenoiser,
+    /// Why the backend differs from the one asked for, if it does.
+    pub backend_note: Option<String>,
+    /// Wall time of each setup stage.
+    pub setup: Vec<(&'static str, Duration)>,
+}
+
+/// Loads the room, bakes its SDF (Vulkan when asked or available, the CPU path on `Auto`
+/// when the device fails), loads the schedule and the prior's graphs.
 ///
 /// # Errors
-/// Any [`DemoError`]: missing model files (a clear message), a bad task, room or backend
-/// failure, or an output that cannot be written.
-pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
-    let mut timings = Vec::new();
-    let files = opts.model.files();
+/// As `dip demo`'s setup: missing model files (a clear message), room, backend, graphs.
+pub fn prepare(d: &DemoOptions) -> Result<Prepared, DemoError> {
+    let mut setup = Vec::new();
+    let files = d.model.files();
     let missing: Vec<PathBuf> = files.iter().filter(|p| !p.is_file()).cloned().collect();
     if !missing.is_empty() {
         return Err(DemoError::ModelMissing {
-            dir: opts.model.dir.clone(),
-            name: opts.model.name.clone(),
+            dir: d.model.dir.clone(),
+            name: d.model.name.clone(),
             missing,
         });
     }
-    let tasks = parse_task(&opts.task).map_err(|source| DemoError::Task {
-        task: opts.task.clone(),
-        source,
-    })?;
-    let room = timed(&mut timings, "room load", || load_room(&opts.room))?;
-    let planned = resolve_tasks(&room, &tasks)?;
+    let room = timed(&mut setup, "room load", || load_room(&d.room))?;
     let aabb = room
         .scene
         .aabb()
@@ -915,12 +929,12 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
             .max
             .min(Vec3::new(f32::MAX, f32::MAX, room.floor + 2.2)),
     };
-    let spec = GridSpec::around(aabb, opts.voxel, 0.2);
+    let spec = GridSpec::around(aabb, d.voxel, 0.2);
     let mut backend_note = None;
-    let field = timed(&mut timings, "sdf bake", || {
-        match SceneCompute::bake(&room.scene, spec, SDF_BAND, room.floor, opts.backend) {
+    let field = timed(&mut setup, "sdf bake", || {
+        match SceneCompute::bake(&room.scene, spec, SDF_BAND, room.floor, d.backend) {
             // Auto: a device that fails (e.g. a software driver timing out) falls back too.
-            Err(e) if opts.backend == BackendChoice::Auto => {
+            Err(e) if d.backend == BackendChoice::Auto => {
                 backend_note = Some(format!(
                     "Vulkan bake failed ({e}); fell back to the CPU path"
                 ));
@@ -929,11 +943,44 @@ pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
             r => r,
         }
     })?;
-    let backend = field.kind().clone();
-    let (sched, norm) = timed(&mut timings, "schedule load", || {
+    let (sched, norm) = timed(&mut setup, "schedule load", || {
         load_schedule_json(&files[2])
     })?;
-    let den = timed(&mut timings, "model load", || opts.model.load())?;
+    let den = timed(&mut setup, "model load", || d.model.load())?;
+    Ok(Prepared {
+        room,
+        field,
+        sched,
+        norm,
+        den,
+        backend_note,
+        setup,
+    })
+}
+
+/// Runs the demo: the task in the room, summary, timings, glTF and filmstrip.
+///
+/// # Errors
+/// Any [`DemoError`]: missing model files (a clear message), a bad task, room or backend
+/// failure, or an output that cannot be written.
+pub fn run_demo(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
+    let mut timings = Vec::new();
+    let tasks = parse_task(&opts.task).map_err(|source| DemoError::Task {
+        task: opts.task.clone(),
+        source,
+    })?;
+    let Prepared {
+        room,
+        field,
+        sched,
+        norm,
+        den,
+        backend_note,
+        setup,
+    } = prepare(opts)?;
+    timings.extend(setup);
+    let planned = resolve_tasks(&room, &tasks)?;
+    let backend = field.kind().clone();
     let prof = Profiler::new(4096);
     let mut den = ProfiledDenoiser::new(den, &prof);
     let body = BodyModel::embedded();
@@ -1046,50 +1093,39 @@ fn experiment_env(c: &mut HorizonConfig) {
     if let Some(v) = get("DIPX_KF") {
         c.keyframe_hints = v == "1";
     }
-    if let Some(v) = get("DIPX_SETTLE").and_then(|v| v.parse().ok()) {
-        c.interact_settle = v;
+    // Parsed numeric overrides: `DIPX_<NAME>` into the field, unparsable values ignored.
+    fn set<T: std::str::FromStr>(k: &str, field: &mut T) {
+        if let Some(v) = std::env::var(k).ok().and_then(|v| v.parse().ok()) {
+            *field = v;
+        }
     }
-    if let Some(v) = get("DIPX_ISPEED").and_then(|v| v.parse().ok()) {
-        c.interact_speed = v;
-    }
-    if let Some(v) = get("DIPX_HOLD").and_then(|v| v.parse().ok()) {
-        c.interact_frames = v;
-    }
-    if let Some(v) = get("DIPX_ITERS").and_then(|v| v.parse().ok()) {
-        c.guidance.iterations = v;
-    }
-    if let Some(v) = get("DIPX_CLIP").and_then(|v| v.parse().ok()) {
-        c.guidance.max_grad_norm = v;
-    }
-    if let Some(v) = get("DIPX_MINT").and_then(|v| v.parse().ok()) {
-        c.guidance.min_t = v;
-    }
-    if let Some(v) = get("DIPX_TOL").and_then(|v| v.parse().ok()) {
-        c.interact_tolerance = v;
-    }
-    if let Some(v) = get("DIPX_WS").and_then(|v| v.parse().ok()) {
-        c.walk_stop_hint_every = v;
-    }
-    if let Some(v) = get("DIPX_AH").and_then(|v| v.parse().ok()) {
-        c.approach_hint_every = v;
-    }
-    if let Some(v) = get("DIPX_H").and_then(|v| v.parse().ok()) {
-        c.history_frames = v;
-    }
-    if let Some(v) = get("DIPX_KI").and_then(|v| v.parse().ok()) {
-        c.keyframe_inpaint_frames = v;
-    }
-    if let Some(v) = get("DIPX_WSMOOTH").and_then(|v| v.parse::<f32>().ok()) {
-        c.weights[1].smoothness = v;
-        c.weights[2].smoothness = v;
-    }
-    if let Some(v) = get("DIPX_WGOAL").and_then(|v| v.parse::<f32>().ok()) {
-        c.weights[1].goal = v;
-        c.weights[2].goal = v;
-    }
-    if let Some(v) = get("DIPX_WPEN").and_then(|v| v.parse::<f32>().ok()) {
-        c.weights[1].penetration = v;
-        c.weights[2].penetration = v;
+    set("DIPX_SETTLE", &mut c.interact_settle);
+    set("DIPX_ISPEED", &mut c.interact_speed);
+    set("DIPX_HOLD", &mut c.interact_frames);
+    set("DIPX_ITERS", &mut c.guidance.iterations);
+    set("DIPX_CLIP", &mut c.guidance.max_grad_norm);
+    set("DIPX_MINT", &mut c.guidance.min_t);
+    set("DIPX_TOL", &mut c.interact_tolerance);
+    set("DIPX_WS", &mut c.walk_stop_hint_every);
+    set("DIPX_AH", &mut c.approach_hint_every);
+    set("DIPX_H", &mut c.history_frames);
+    set("DIPX_KI", &mut c.keyframe_inpaint_frames);
+    // Sit and lie weights (index 1 and 2) together.
+    for (k, w) in [
+        ("DIPX_WSMOOTH", 0usize),
+        ("DIPX_WGOAL", 1),
+        ("DIPX_WPEN", 2),
+    ] {
+        if let Some(v) = get(k).and_then(|v| v.parse::<f32>().ok()) {
+            for a in [1, 2] {
+                let t = &mut c.weights[a];
+                match w {
+                    0 => t.smoothness = v,
+                    1 => t.goal = v,
+                    _ => t.penetration = v,
+                }
+            }
+        }
     }
     eprintln!("developer overrides (DIPX_*): {c:?}");
 }

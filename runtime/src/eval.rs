@@ -1,7 +1,7 @@
 //! `dip eval`: the demo's task over many seeds, scored like the paper (mean over samples AND
 //! best of N, not only the best).
 //!
-//! The room, SDF, schedule and graphs are set up once ([`crate::profile::cmd::prepare`], as
+//! The room, SDF, schedule and graphs are set up once ([`crate::demo::prepare`], as
 //! `dip demo` does it); the goals are resolved once; then the long-horizon loop runs the task
 //! with seeds `seed0 .. seed0 + n`. Per sub-task (by position in the task) it reports the
 //! success rate, the goal distance (mean, best, worst), the DIMOS contact score, the
@@ -17,8 +17,7 @@ use dip::task::horizon::{Horizon, HorizonConfig, Outcome, SubTaskRecord};
 use dip::task::parse_task;
 use serde_json::json;
 
-use crate::demo::{DemoError, DemoOptions, horizon_config, resolve_tasks};
-use crate::profile::cmd::prepare;
+use crate::demo::{DemoError, DemoOptions, horizon_config, prepare, resolve_tasks};
 
 /// What `dip eval` runs.
 #[derive(Debug, Clone)]

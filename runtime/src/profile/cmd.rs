@@ -17,22 +17,18 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use dip::body::BodyModel;
-use dip::diffusion::schedule::{Normalizer, Schedule, load_schedule_json};
 use dip::motion::pose::{FPS, POSE_DIM};
-use dip::scene::mesh::Aabb3;
-use dip::scene::sdf::GridSpec;
 use dip::task::horizon::{Horizon, HorizonConfig, Outcome};
 use dip::task::{SubTask, parse_task};
-use glam::Vec3;
 
 use super::live::{
     LIVE_QUEUE, LiveChunk, LiveCommands, LiveConfig, LiveSource, LiveStatus, LiveSubTask,
     Submitted, drive,
 };
 use super::{Profiler, Report, Stage, Unit};
-use crate::demo::{DemoError, DemoOptions, DemoRoom, ProfiledDenoiser, SDF_BAND, load_room};
-use crate::gpu::{BackendChoice, BackendKind, SceneCompute};
-use crate::infer::TractDenoiser;
+use crate::demo::{DemoError, DemoOptions, ProfiledDenoiser, horizon_config};
+pub use crate::demo::{Prepared, prepare};
+use crate::gpu::BackendKind;
 use crate::plot::{Canvas, PlotError, Series, histogram};
 use crate::stream::{PoseState, StreamConfig, StreamError, StreamParts, StreamStats, pose_stream};
 
@@ -399,98 +395,10 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-fn timed<R>(
-    log: &mut Vec<(&'static str, Duration)>,
-    name: &'static str,
-    f: impl FnOnce() -> R,
-) -> R {
-    let t = Instant::now();
-    let r = f();
-    log.push((name, t.elapsed()));
-    r
-}
-
 fn parse(text: &str) -> Result<Vec<SubTask>, DemoError> {
     parse_task(text).map_err(|source| DemoError::Task {
         task: text.into(),
         source,
-    })
-}
-
-/// What the live pipeline needs, set up as `dip demo` does it.
-#[derive(Debug)]
-pub struct Prepared {
-    /// The room.
-    pub room: DemoRoom,
-    /// Its SDF on the scene backend.
-    pub field: SceneCompute,
-    /// The sampler's schedule.
-    pub sched: Schedule,
-    /// The motion normalisation.
-    pub norm: Normalizer,
-    /// The prior.
-    pub den: TractDenoiser,
-    /// Why the backend differs from the one asked for, if it does.
-    pub backend_note: Option<String>,
-    /// Wall time of each setup stage.
-    pub setup: Vec<(&'static str, Duration)>,
-}
-
-/// Loads the room, bakes its SDF (Vulkan when asked or available, the CPU path on `Auto`
-/// when the device fails), loads the schedule and the prior's graphs.
-///
-/// # Errors
-/// As `dip demo`'s setup: missing model files (a clear message), room, backend, graphs.
-pub fn prepare(d: &DemoOptions) -> Result<Prepared, DemoError> {
-    let mut setup = Vec::new();
-    let files = d.model.files();
-    let missing: Vec<PathBuf> = files.iter().filter(|p| !p.is_file()).cloned().collect();
-    if !missing.is_empty() {
-        return Err(DemoError::ModelMissing {
-            dir: d.model.dir.clone(),
-            name: d.model.name.clone(),
-            missing,
-        });
-    }
-    let room = timed(&mut setup, "room load", || load_room(&d.room))?;
-    let aabb = room
-        .scene
-        .aabb()
-        .ok_or_else(|| DemoError::Room(format!("{}: empty", room.name)))?;
-    // As the demo: the body lives between the floor and 2.2 m above it.
-    let aabb = Aabb3 {
-        min: aabb
-            .min
-            .max(Vec3::new(f32::MIN, f32::MIN, room.floor - 0.3)),
-        max: aabb
-            .max
-            .min(Vec3::new(f32::MAX, f32::MAX, room.floor + 2.2)),
-    };
-    let spec = GridSpec::around(aabb, d.voxel, 0.2);
-    let mut backend_note = None;
-    let field = timed(&mut setup, "sdf bake", || {
-        match SceneCompute::bake(&room.scene, spec, SDF_BAND, room.floor, d.backend) {
-            Err(e) if d.backend == BackendChoice::Auto => {
-                backend_note = Some(format!(
-                    "Vulkan bake failed ({e}); fell back to the CPU path"
-                ));
-                SceneCompute::bake(&room.scene, spec, SDF_BAND, room.floor, BackendChoice::Cpu)
-            }
-            r => r,
-        }
-    })?;
-    let (sched, norm) = timed(&mut setup, "schedule load", || {
-        load_schedule_json(&files[2])
-    })?;
-    let den = timed(&mut setup, "model load", || d.model.load())?;
-    Ok(Prepared {
-        room,
-        field,
-        sched,
-        norm,
-        den,
-        backend_note,
-        setup,
     })
 }
 
@@ -527,9 +435,7 @@ pub fn run_profile(opts: &ProfileOptions) -> Result<ProfileReport, ProfileError>
     let body = BodyModel::embedded();
     let hcfg = HorizonConfig {
         max_chunks: d.max_chunks.max(1),
-        guidance: d.guidance,
-        seed: d.seed,
-        ..HorizonConfig::default()
+        ..horizon_config(d)
     };
     let start = Horizon::new(body, hcfg.clone())
         .map_err(|e| ProfileError::Producer(e.to_string()))?
