@@ -226,14 +226,22 @@ fn main() {
     chunk(7, &mut sampler, &mut den);
     let deterministic = a == sampler.result();
 
-    // Same run, for comparison: the chunk without the VJP split (forward+VJP graph for every
-    // guidance iteration), and with K = 1 guidance iteration per step.
+    // Same run, for comparison: the chunk on the whole graphs on one thread (no layer
+    // pieces), and also without the VJP split (forward+VJP graph for every guidance
+    // iteration), and with K = 1 guidance iteration per step.
     let split = den.has_split();
+    let layered = den.has_layered();
     let mut wall_of = |den: &mut TractDenoiser, sampler: &mut Sampler, cfg: &GuidanceConfig| {
         let mut w: Vec<f64> = (0..runs.max(3))
             .map(|i| ms(chunk_cfg(1 + i as u64, sampler, den, cfg).1))
             .collect();
         median(&mut w)
+    };
+    den.set_use_layered(false);
+    let wall_whole = if layered {
+        wall_of(&mut den, &mut sampler, &cfg)
+    } else {
+        f64::NAN
     };
     let wall_nosplit = if split {
         den.set_use_split(false);
@@ -243,6 +251,7 @@ fn main() {
     } else {
         f64::NAN
     };
+    den.set_use_layered(true);
     let k1 = GuidanceConfig {
         iterations: 1,
         ..cfg
@@ -299,33 +308,45 @@ fn main() {
         mask: &cond.mask,
     };
     let (mut o1, mut o2) = (vec![0.0f32; n], vec![0.0f32; n]);
-    let (mut tf, mut tv) = (Vec::new(), Vec::new());
-    for _ in 0..20 {
-        let t0 = Instant::now();
-        den.x0(&inp, &mut o1).expect("x0");
-        tf.push(ms(t0.elapsed()));
-        let t0 = Instant::now();
-        den.x0_vjp(&inp, &v, &mut o1, &mut o2).expect("vjp");
-        tv.push(ms(t0.elapsed()));
-    }
-    // The split pair at the same input: x0_keep (fwdres) then vjp_last (bwd only).
-    let (mut tk, mut tb) = (Vec::new(), Vec::new());
-    if split {
+    // One call of each kind, 20 times: (forward, forward+VJP, fwdres, bwd) medians and the
+    // samples, on the whole graphs (one thread, what onnxruntime is compared with) or the
+    // layer pieces (two threads).
+    let per_call = |den: &mut TractDenoiser, o1: &mut [f32], o2: &mut [f32]| {
+        let (mut tf, mut tv, mut tk, mut tb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..20 {
             let t0 = Instant::now();
-            den.x0_keep(&inp, &mut o1).expect("x0_keep");
-            tk.push(ms(t0.elapsed()));
+            den.x0(&inp, o1).expect("x0");
+            tf.push(ms(t0.elapsed()));
             let t0 = Instant::now();
-            den.vjp_last(&inp, &v, &mut o1, &mut o2).expect("vjp_last");
-            tb.push(ms(t0.elapsed()));
+            den.x0_vjp(&inp, &v, o1, o2).expect("vjp");
+            tv.push(ms(t0.elapsed()));
+            // The split pair at the same input: x0_keep (fwdres) then vjp_last (bwd only).
+            if den.has_split() || den.has_layered() {
+                let t0 = Instant::now();
+                den.x0_keep(&inp, o1).expect("x0_keep");
+                tk.push(ms(t0.elapsed()));
+                let t0 = Instant::now();
+                den.vjp_last(&inp, &v, o1, o2).expect("vjp_last");
+                tb.push(ms(t0.elapsed()));
+            }
         }
-    }
+        (tf, tv, tk, tb)
+    };
+    den.set_use_layered(false);
+    let (mut tf, mut tv, mut tk, mut tb) = per_call(&mut den, &mut o1, &mut o2);
+    let (_, fa, fb) = counted(|| den.x0(&inp, &mut o1).expect("x0"));
+    let (_, va, vb) = counted(|| den.x0_vjp(&inp, &v, &mut o1, &mut o2).expect("vjp"));
+    den.set_use_layered(true);
+    let (mut lf, _, mut lk, mut lb) = if layered {
+        per_call(&mut den, &mut o1, &mut o2)
+    } else {
+        Default::default()
+    };
+    let (l_fwd, l_keep, l_bwd) = (median(&mut lf), median(&mut lk), median(&mut lb));
     let (keep_call, bwd_call) = (median(&mut tk), median(&mut tb));
     let minf = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     let (fwd_min, vjp_min) = (minf(&tf), minf(&tv));
     let (fwd_call, vjp_call) = (median(&mut tf), median(&mut tv));
-    let (_, fa, fb) = counted(|| den.x0(&inp, &mut o1).expect("x0"));
-    let (_, va, vb) = counted(|| den.x0_vjp(&inp, &v, &mut o1, &mut o2).expect("vjp"));
     let (_, ca, cb) = counted(|| chunk(9, &mut sampler, &mut den));
 
     let calls = |c: usize| c as f64;
@@ -397,18 +418,31 @@ fn main() {
     let _ = writeln!(md);
     let _ = writeln!(
         md,
-        "per call (median / min of 20): forward {fwd_call:.2} / {fwd_min:.2} ms, forward+VJP \
+        "per call on the whole graphs, one thread (median / min of 20): forward {fwd_call:.2} / {fwd_min:.2} ms, forward+VJP \
          {vjp_call:.2} / {vjp_min:.2} ms; chunk wall min {:.1} ms",
         minf(&r.wall)
     );
+    let split_wall = if layered { wall_whole } else { wall };
     if split {
         let _ = writeln!(
             md,
             "VJP split (same run): fwdres {keep_call:.2} ms + bwd {bwd_call:.2} ms per guidance \
-             iteration vs forward + forward+VJP {:.2} ms; chunk wall {wall:.1} ms with the split, \
-             {wall_nosplit:.1} ms without ({:.2}x)",
+             iteration vs forward + forward+VJP {:.2} ms (whole graphs); chunk wall {:.1} ms \
+             with the split, {wall_nosplit:.1} ms without ({:.2}x)",
             fwd_call + vjp_call,
-            wall_nosplit / wall
+            split_wall,
+            wall_nosplit / split_wall
+        );
+    }
+    if layered {
+        let _ = writeln!(
+            md,
+            "layer pieces on two threads (base and ControlNet branch at once; same run): \
+             forward {l_fwd:.2} ms, fwdres {l_keep:.2} ms, bwd {l_bwd:.2} ms per call vs \
+             {fwd_call:.2} / {keep_call:.2} / {bwd_call:.2} ms on the whole graphs (one \
+             thread); chunk wall {wall:.1} ms layered vs {wall_whole:.1} ms whole graphs \
+             ({:.2}x)",
+            wall_whole / wall
         );
     }
     let _ = writeln!(
@@ -435,6 +469,8 @@ fn main() {
         "tract_call_min_ms": {"forward": fwd_min, "vjp": vjp_min},
         "allocs": {"forward": [fa, fb], "vjp": [va, vb], "chunk": [ca, cb]},
         "split": split, "wall_ms_no_split": wall_nosplit, "wall_ms_k1": wall_k1,
+        "layered": layered, "wall_ms_whole_graphs": wall_whole,
+        "layered_call_ms": {"forward": l_fwd, "fwdres": l_keep, "bwd": l_bwd},
         "split_call_ms": {"fwdres": keep_call, "bwd": bwd_call},
     });
     let mut series = vec![Series {
@@ -466,7 +502,13 @@ fn main() {
         };
         let floor1 = chunk_flops / g1 / 1e6;
         let floorn = chunk_flops / gn / 1e6;
-        let den_ms = med(&r.denoise) + med(&r.gfwd) + med(&r.vjp);
+        // The chunk's denoiser calls on one thread (whole graphs), from the per-call medians:
+        // what onnxruntime (one thread) is compared with.
+        let den_ms = if split {
+            nd * fwd_call + ngf * keep_call + nv * bwd_call
+        } else {
+            (nd + ngf) * fwd_call + nv * vjp_call
+        };
         let ort_chunk = match (
             o["ort"]["fwdres"]["median_ms"].as_f64(),
             o["ort"]["bwd"]["median_ms"].as_f64(),
@@ -480,7 +522,7 @@ fn main() {
             "onnxruntime {} (1 thread, same graphs, same run): forward {of:.2} ms, forward+VJP \
              {ov:.2} ms; tract / onnxruntime = {:.2} (forward), {:.2} (forward+VJP); the \
              chunk's denoiser calls would take {ort_chunk:.1} ms in onnxruntime vs {den_ms:.1} \
-             ms in tract ({:.2}); min / min: {:.2} (forward), {:.2} (forward+VJP)",
+             ms in tract, both one thread ({:.2}); min / min: {:.2} (forward), {:.2} (forward+VJP)",
             o["ort_version"].as_str().unwrap_or("?"),
             fwd_call / of,
             vjp_call / ov,
@@ -493,12 +535,14 @@ fn main() {
             "FLOP floor: {:.2} GFLOP per chunk ({:.1} MFLOP forward, {:.1} MFLOP forward+VJP, \
              matrix products); sgemm peak {g1:.1} GFLOP/s (1 thread), {gn:.1} GFLOP/s ({tn} \
              threads) -> floor {floor1:.1} ms (1 thread) / {floorn:.1} ms ({tn} threads); \
-             denoiser time / floor(1 thread) = {:.2}, wall / floor(1 thread) = {:.2}",
+             denoiser calls (one thread) / floor(1 thread) = {:.2}, wall / floor(1 thread) = \
+             {:.2}, wall / floor({tn} threads) = {:.2}",
             chunk_flops / 1e9,
             ff / 1e6,
             fv / 1e6,
             den_ms / floor1,
-            wall / floor1
+            wall / floor1,
+            wall / floorn
         );
         let _ = writeln!(
             md,

@@ -133,6 +133,8 @@ fn vjp_split_matches_the_forward_vjp_graph_and_falls_back_on_another_input() {
     let pkg = ModelPackage::open(&dir).expect("models/ opens");
     let mut den = TractDenoiser::load_package(&pkg, 1).expect("student loads");
     assert!(den.has_split(), "the shipped package has the VJP split");
+    // The split on the whole graphs (the layer pieces have their own test, infer_layered.rs).
+    den.set_use_layered(false);
     let s = pkg.shape(1);
     let n = s.motion_len();
     let mut rng = Pcg32::new(11, 0);

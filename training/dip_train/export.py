@@ -15,6 +15,12 @@ Graphs (all float32 unless noted; B fixed per file):
   then J^T v at the same mu: the split runs the forward once instead of twice (the
   forward+VJP graph recomputes it), with the same result (jax's own residuals).
 
+- ``<name>_<piece>-<mode>_b<B>.onnx`` (``export_layered``, for the batch sizes in ``--layered``,
+  default 1): the graph cut at the layer boundaries into ``pre`` (inputs -> h, c),
+  ``base<i>`` (h -> y), ``ctrl<i>`` (c -> c_next, z) and ``post`` (h -> x0), each as ``fwd``,
+  ``fwdres`` and ``bwd``. Base layer i and ControlNet layer i are independent given layer
+  i-1, so the runtime runs the two branches on two threads (``runtime/src/infer/layered.rs``).
+
 ``check_ops`` rejects any node outside the default ONNX domain.
 """
 
@@ -56,64 +62,139 @@ def vjp_fn(params, cfg: ModelConfig):
     return fv
 
 
-def split_vjp_fns(params, cfg: ModelConfig, batch: int, probes: int = 3):
-    """The VJP split at its residuals: (fwdres, bwd, residual ShapeDtypeStructs).
+def split_vjp(f, specs, n_diff: int, probe_inputs):
+    """Any function's VJP split at jax.vjp's residuals: (fwdres, bwd, residual specs).
 
-    ``fwdres(x_t, t, action, hint, mask) -> (x0, r_0, .., r_{R-1})`` and
-    ``bwd(r_0, .., r_{R-1}, v) -> J^T v``. The residuals are the leaves of the pullback that
-    jax.vjp returns (a ``jax.tree_util.Partial``). Leaves that do not depend on the inputs
-    (weights and values computed from weights only) are found by evaluating the pullback at
-    ``probes`` random input sets (different x_t, t, hint, mask and every action) and keeping
+    ``f(*args)`` returns one array or a tuple and is differentiated in its first ``n_diff``
+    arguments (``specs``: a ShapeDtypeStruct per argument). ``fwdres(*args) -> (*outputs,
+    r_0, .., r_{R-1})`` and ``bwd(r_0, .., r_{R-1}, *cotangents) -> gradients`` (one array
+    when ``n_diff`` is 1, else a list), one cotangent per output. The residuals are the leaves
+    of the pullback that jax.vjp returns (a ``jax.tree_util.Partial``). Leaves that do not
+    depend on the inputs (weights and values computed from weights only) are found by
+    evaluating the pullback at every input tuple of ``probe_inputs`` (at least two) and keeping
     the leaves that are bit-identical in all; they are baked into ``bwd`` as constants instead
     of being passed. Both functions replay one fixed jaxpr (``jax.core.eval_jaxpr``), so the
     leaf order is the same when jax2onnx traces them again.
     """
-    f = forward_fn(params, cfg)
-    F, J, P = cfg.frames, cfg.joints, cfg.pose_dim
 
-    def leaves(x, t, action, hint, mask):
-        y, pull = jax.vjp(lambda x: f(x, t, action, hint, mask), x)
+    def leaves(*args):
+        rest = args[n_diff:]
+        y, pull = jax.vjp(lambda *d: f(*d, *rest), *args[:n_diff])
         return y, jax.tree_util.tree_flatten(pull)
 
-    runs = []
-    for k in range(max(2, probes)):
-        r = np.random.default_rng(1000 + k)
-        inp = (jnp.asarray(r.standard_normal((batch, F, P)), jnp.float32),
-               jnp.asarray(r.integers(0, cfg.T, batch), jnp.int32),
-               jnp.full((batch,), k % cfg.n_actions, jnp.int32),
-               jnp.asarray(r.standard_normal((batch, F, J, 3)), jnp.float32),
-               jnp.asarray(r.random((batch, F, J)) < 0.3, jnp.float32))
-        runs.append(leaves(*inp)[1])
+    runs = [leaves(*inp)[1] for inp in probe_inputs]
+    if len(runs) < 2:
+        raise ValueError("split_vjp needs at least two probe input tuples")
     L0, tdef = runs[0]
     const = [all(np.array_equal(np.asarray(L0[i]), np.asarray(r[0][i])) for r in runs[1:])
              for i in range(len(L0))]
     var_idx = [i for i, c in enumerate(const) if not c]
+    y0 = jax.eval_shape(f, *specs)
+    y_leaves, y_tree = jax.tree_util.tree_flatten(y0)
+    n_out = len(y_leaves)
 
-    def fr_all(x, t, action, hint, mask):
-        y, (ls, _) = leaves(x, t, action, hint, mask)
-        return (y, *ls)
+    def fr_all(*args):
+        y, (ls, _) = leaves(*args)
+        return (*jax.tree_util.tree_leaves(y), *ls)
 
-    cj = jax.make_jaxpr(fr_all)(*input_specs(cfg, batch, False))
+    cj = jax.make_jaxpr(fr_all)(*specs)
 
-    def fwdres(x_t, t, action, hint, mask):
-        outs = jax.core.eval_jaxpr(cj.jaxpr, cj.consts, x_t, t, action, hint, mask)
-        return (outs[0], *[outs[1 + i] for i in var_idx])
+    def fwdres(*args):
+        outs = jax.core.eval_jaxpr(cj.jaxpr, cj.consts, *args)
+        return (*outs[:n_out], *[outs[n_out + i] for i in var_idx])
 
     def bwd_all(*args):
-        (g,) = jax.tree_util.tree_unflatten(tdef, list(args[:-1]))(args[-1])
-        return g
+        ls, cts = args[:len(L0)], args[len(L0):]
+        g = jax.tree_util.tree_unflatten(tdef, list(ls))(jax.tree_util.tree_unflatten(y_tree, list(cts)))
+        return tuple(g)
 
     leaf_specs = [jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for x in L0]
-    v_spec = jax.ShapeDtypeStruct((batch, F, P), jnp.float32)
-    bj = jax.make_jaxpr(bwd_all)(*leaf_specs, v_spec)
+    ct_specs = [jax.ShapeDtypeStruct(y.shape, y.dtype) for y in y_leaves]
+    bj = jax.make_jaxpr(bwd_all)(*leaf_specs, *ct_specs)
     cvals = {i: np.asarray(L0[i]) for i in range(len(L0)) if const[i]}
 
     def bwd(*args):
-        it = iter(args[:-1])
+        it = iter(args[:len(var_idx)])
         ls = [jnp.asarray(cvals[i]) if const[i] else next(it) for i in range(len(L0))]
-        return jax.core.eval_jaxpr(bj.jaxpr, bj.consts, *ls, args[-1])[0]
+        g = jax.core.eval_jaxpr(bj.jaxpr, bj.consts, *ls, *args[len(var_idx):])
+        return g[0] if n_diff == 1 else list(g)
 
     return fwdres, bwd, [leaf_specs[i] for i in var_idx]
+
+
+def _probe_inputs(cfg: ModelConfig, batch: int, probes: int):
+    """Random forward inputs (different x_t, t, hint, mask and every action) for split_vjp."""
+    F, J, P = cfg.frames, cfg.joints, cfg.pose_dim
+    out = []
+    for k in range(max(2, probes)):
+        r = np.random.default_rng(1000 + k)
+        out.append((jnp.asarray(r.standard_normal((batch, F, P)), jnp.float32),
+                    jnp.asarray(r.integers(0, cfg.T, batch), jnp.int32),
+                    jnp.full((batch,), k % cfg.n_actions, jnp.int32),
+                    jnp.asarray(r.standard_normal((batch, F, J, 3)), jnp.float32),
+                    jnp.asarray(r.random((batch, F, J)) < 0.3, jnp.float32)))
+    return out
+
+
+def split_vjp_fns(params, cfg: ModelConfig, batch: int, probes: int = 3):
+    """The whole denoiser's VJP split (``split_vjp`` of ``forward_fn`` in x_t):
+    ``fwdres(x_t, t, action, hint, mask) -> (x0, r_0, .., r_{R-1})`` and
+    ``bwd(r_0, .., r_{R-1}, v) -> J^T v``, and the residual specs."""
+    return split_vjp(forward_fn(params, cfg), input_specs(cfg, batch, False), 1,
+                     _probe_inputs(cfg, batch, probes))
+
+
+# The layer pieces (two-thread executor of the runtime): name -> (inputs, outputs). Base layer
+# i and ControlNet layer i both read only layer i-1's outputs (model.apply), so the runtime runs
+# ``base<i>`` and ``ctrl<i>`` at the same time and adds ``y + z``; the backward pass likewise
+# (``base<i>``'s and ``ctrl<i>``'s bwd both need only g_h of layer i+1).
+PIECE_MODES = ("fwd", "fwdres", "bwd")
+
+
+def layer_pieces(params, cfg: ModelConfig, batch: int):
+    """[(piece, f, input specs, input names, output names)] in execution order: ``pre``
+    (forward inputs -> h, c), ``base<i>`` (h -> y), ``ctrl<i>`` (c -> c_next, z), ``post``
+    (h -> x0). Composed as ``h = y_i + z_i`` they equal ``forward_fn`` (tested)."""
+    from . import model as M
+
+    if cfg.skip:
+        raise ValueError("layer pieces: the skip-path model is not supported (head needs x_t)")
+    n, d = cfg.tokens + 1, cfg.d
+    hs = jax.ShapeDtypeStruct((batch, n, d), jnp.float32)
+    out = [("pre", lambda x, t, a, hi, m: M.embed(params, cfg, x, t, a, hi, m),
+            input_specs(cfg, batch, False), INPUT_NAMES, ["h", "c"])]
+    for i in range(cfg.layers):
+        out.append((f"base{i}", lambda h, i=i: M.base_layer(params, cfg, i, h), [hs], ["h"],
+                    ["y"]))
+        out.append((f"ctrl{i}", lambda c, i=i: M.control_layer(params, cfg, i, c), [hs], ["c"],
+                    ["c_next", "z"]))
+    out.append(("post", lambda h: M.head(params, cfg, h), [hs], ["h"], ["x0"]))
+    return out
+
+
+def export_layered(params, cfg: ModelConfig, out_dir: str, name: str, batch: int,
+                   probes: int = 3) -> list:
+    """Write ``<name>_<piece>-<mode>_b<B>.onnx`` for every layer piece and mode (``fwd``;
+    ``fwdres``: outputs and residuals r_i; ``bwd``: residuals and one cotangent ``g_<out>`` per
+    output -> ``g_<in>``, the gradient of the first input only)."""
+    res = []
+    hsh = (batch, cfg.tokens + 1, cfg.d)
+    for piece, f, specs, ins, outs in layer_pieces(params, cfg, batch):
+        if piece == "pre":
+            probe = _probe_inputs(cfg, batch, probes)
+        else:
+            probe = [(jnp.asarray(np.random.default_rng(2000 + k).standard_normal(hsh),
+                                  jnp.float32),) for k in range(max(2, probes))]
+        fr, bw, rspecs = split_vjp(f, specs, 1, probe)
+        rn = [f"r{i}" for i in range(len(rspecs))]
+        cts = [jax.ShapeDtypeStruct(s.shape, s.dtype)
+               for s in jax.tree_util.tree_leaves(jax.eval_shape(f, *specs))]
+        path = lambda mode: os.path.join(out_dir, f"{name}_{piece}-{mode}_b{batch}.onnx")
+        res.append(export_graph(f, specs, ins, outs, path("fwd")))
+        res.append(export_graph(fr, specs, ins, outs + rn, path("fwdres")))
+        res.append(export_graph(bw, rspecs + cts, rn + [f"g_{o}" for o in outs],
+                                [f"g_{ins[0]}"], path("bwd")))
+    return res
 
 
 def input_specs(cfg: ModelConfig, batch: int, with_v: bool):
@@ -204,9 +285,10 @@ def export_graph(fn, specs, names_in, names_out, path: str) -> dict:
 
 
 def export_model(params, cfg: ModelConfig, out_dir: str, name: str, batches=(1, 8),
-                 split: bool = True) -> list:
+                 split: bool = True, layered=(1,)) -> list:
     """Write forward and VJP graphs (and, with ``split``, the fwdres/bwd pair) for each
-    batch size; returns their descriptions."""
+    batch size, and the layer pieces (``export_layered``) for the batch sizes in
+    ``layered`` that are exported; returns their descriptions."""
     os.makedirs(out_dir, exist_ok=True)
     res = []
     for b in batches:
@@ -223,6 +305,8 @@ def export_model(params, cfg: ModelConfig, out_dir: str, name: str, batches=(1, 
                                     os.path.join(out_dir, f"{name}_fwdres_b{b}.onnx")))
             res.append(export_graph(bw, rspecs + [input_specs(cfg, b, True)[-1]], rn + ["v"],
                                     ["grad"], os.path.join(out_dir, f"{name}_bwd_b{b}.onnx")))
+        if b in layered and cfg.layers > 0 and not cfg.skip:
+            res += export_layered(params, cfg, out_dir, name, b)
     return res
 
 
@@ -238,13 +322,16 @@ def main(argv=None) -> None:
     ap.add_argument("--name", default="student")
     ap.add_argument("--batches", default="1,8")
     ap.add_argument("--no-split", action="store_true", help="skip the fwdres/bwd graphs")
+    ap.add_argument("--layered", default="1",
+                    help="batch sizes that also get the layer pieces ('' for none)")
     a = ap.parse_args(argv)
     cpath = a.config or os.path.join(os.path.dirname(a.ckpt), "config.json")
     with open(cpath) as f:
         cfg = ModelConfig.from_dict(json.load(f)["model"])
     params = load_params(a.ckpt, cfg)
     res = export_model(params, cfg, a.out, a.name, [int(x) for x in a.batches.split(",")],
-                       split=not a.no_split)
+                       split=not a.no_split,
+                       layered=[int(x) for x in a.layered.split(",") if x])
     print(json.dumps(res, indent=1))
 
 
@@ -252,4 +339,4 @@ if __name__ == "__main__":
     main()
 
 
-__all__ = ["export_model", "forward_fn", "vjp_fn", "split_vjp_fns", "check_ops", "input_specs", "np"]
+__all__ = ["export_model", "export_layered", "layer_pieces", "split_vjp", "forward_fn", "vjp_fn", "split_vjp_fns", "check_ops", "input_specs", "np"]

@@ -179,13 +179,9 @@ def _group(x, cfg: ModelConfig):
     return x.reshape(b, f // cfg.group, cfg.group * c)
 
 
-def apply(params, cfg: ModelConfig, x_t, t, action, hint, mask, use_control: bool = True):
-    """Predict x0 from x_t.
-
-    x_t [B, F, 69] f32 (normalised), t [B] int32 in [0, T), action [B] int32,
-    hint [B, F, 22, 3] f32 (metres, canonical frame, zero where not given),
-    mask [B, F, 22] f32 (1 where a joint position is given). Returns x0_hat [B, F, 69].
-    """
+def embed(params, cfg: ModelConfig, x_t, t, action, hint, mask, use_control: bool = True):
+    """The input tokens: (h, c) [B, 1 + F/G, d] for the base and the ControlNet branch
+    (c is None without the branch). The first part of ``apply``."""
     base = params["base"]
     b = x_t.shape[0]
     te = timestep_embedding(t, cfg.d)
@@ -193,20 +189,34 @@ def apply(params, cfg: ModelConfig, x_t, t, action, hint, mask, use_control: boo
     cond = cond + jnp.take(base["action"], action, axis=0)
     tokens = nn.linear(base["in"], _group(x_t, cfg))
     h = jnp.concatenate([cond[:, None, :], tokens], axis=1) + base["pos"][None]
-    if use_control:
-        ctrl = params["control"]
-        hm = jnp.concatenate([hint * mask[..., None], mask[..., None]], axis=-1)
-        hm = hm.reshape(b, cfg.frames, cfg.joints * 4)
-        htok = nn.linear(ctrl["hint_in"], _group(hm, cfg))
-        htok = jnp.concatenate([jnp.zeros((b, 1, cfg.d), jnp.float32), htok], axis=1)
-        c = h + htok
-        for lb, lc, z in zip(base["layers"], ctrl["layers"], ctrl["zero"]):
-            h = _layer(lb, h, cfg.heads)
-            c = _layer(lc, c, cfg.heads)
-            h = h + nn.linear(z, c)
-    else:
-        for lb in base["layers"]:
-            h = _layer(lb, h, cfg.heads)
+    if not use_control:
+        return h, None
+    ctrl = params["control"]
+    hm = jnp.concatenate([hint * mask[..., None], mask[..., None]], axis=-1)
+    hm = hm.reshape(b, cfg.frames, cfg.joints * 4)
+    htok = nn.linear(ctrl["hint_in"], _group(hm, cfg))
+    htok = jnp.concatenate([jnp.zeros((b, 1, cfg.d), jnp.float32), htok], axis=1)
+    return h, h + htok
+
+
+def base_layer(params, cfg: ModelConfig, i: int, h):
+    """Base encoder layer ``i`` (before the ControlNet link is added)."""
+    return _layer(params["base"]["layers"][i], h, cfg.heads)
+
+
+def control_layer(params, cfg: ModelConfig, i: int, c):
+    """ControlNet layer ``i``: (c_next, zero_i(c_next)); the second is added to base layer i's
+    output."""
+    ctrl = params["control"]
+    c = _layer(ctrl["layers"][i], c, cfg.heads)
+    return c, nn.linear(ctrl["zero"][i], c)
+
+
+def head(params, cfg: ModelConfig, h, x_t=None, t=None):
+    """Final LayerNorm and projection of the motion tokens back to x0 [B, F, 69] (``x_t`` and
+    ``t`` are needed only by the skip path). The last part of ``apply``."""
+    base = params["base"]
+    b = h.shape[0]
     h = nn.layer_norm(h[:, 1:], base["ln_f"]["g"], base["ln_f"]["b"])
     y = nn.linear(base["out"], h)  # [B, F/G, G*69]
     y = y.reshape(b, cfg.frames, cfg.pose_dim)
@@ -216,6 +226,28 @@ def apply(params, cfg: ModelConfig, x_t, t, action, hint, mask, use_control: boo
         o = jnp.take(jnp.asarray(co), t, axis=0)[:, None, None]
         y = a * x_t + o * y
     return y
+
+
+def apply(params, cfg: ModelConfig, x_t, t, action, hint, mask, use_control: bool = True):
+    """Predict x0 from x_t.
+
+    x_t [B, F, 69] f32 (normalised), t [B] int32 in [0, T), action [B] int32,
+    hint [B, F, 22, 3] f32 (metres, canonical frame, zero where not given),
+    mask [B, F, 22] f32 (1 where a joint position is given). Returns x0_hat [B, F, 69].
+
+    Base layer i and ControlNet layer i read only layer i-1's outputs, so the two branches
+    are independent within a layer (the runtime runs them on two threads: ``export.py``'s
+    layer pieces).
+    """
+    h, c = embed(params, cfg, x_t, t, action, hint, mask, use_control)
+    for i in range(cfg.layers):
+        if use_control:
+            y = base_layer(params, cfg, i, h)
+            c, z = control_layer(params, cfg, i, c)
+            h = y + z
+        else:
+            h = base_layer(params, cfg, i, h)
+    return head(params, cfg, h, x_t, t)
 
 
 def n_params(tree) -> int:

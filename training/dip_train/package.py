@@ -15,6 +15,8 @@ changes outputs by the float16 rounding of the weights (measured by ``fp16_error
 Output folder (``--out``):
 - ``<name>_{fwd,vjp}_b<B>.onnx`` (and ``<name>_{fwdres,bwd}_b<B>.onnx`` when the source has
   both): the graphs, weights by reference;
+- ``<name>_<piece>-<mode>_b<B>.onnx`` (when the source has all of them and ``config`` gives
+  the layer count): the layer pieces of ``export.export_layered``, kind ``piece``;
 - ``<name>_weights.bin``: the shared weights;
 - ``<name>_schedule.json`` (copied from ``--schedule`` when given);
 - ``manifest.json``: format, model config, per-graph facts, sizes, sha256 of every file,
@@ -42,6 +44,14 @@ ALIGN = 64
 KINDS = ("fwd", "vjp")
 # The VJP split at its residuals (export.split_vjp_fns): packaged when both files exist.
 SPLIT_KINDS = ("fwdres", "bwd")
+# The layer pieces (export.export_layered): ``<name>_<piece>-<mode>_b<B>.onnx``, packaged
+# with kind "piece" when the source has every piece of the model in every mode.
+PIECE_MODES = ("fwd", "fwdres", "bwd")
+
+
+def piece_names(layers: int) -> list[str]:
+    """The layer pieces of a model with ``layers`` encoder layers, in execution order."""
+    return ["pre"] + [f"{k}{i}" for i in range(layers) for k in ("base", "ctrl")] + ["post"]
 
 
 class PackageError(ValueError):
@@ -150,10 +160,15 @@ def package(src: str, name: str, out: str, batches=(1, 8), schedule: str | None 
             extra: dict | None = None) -> dict:
     """Package `src`/<name>_{fwd,vjp}_b<B>.onnx into `out`; returns (and writes) the manifest."""
     srcs = [(k, b, os.path.join(src, graph_name(name, k, b))) for b in batches for k in KINDS]
+    layers = int((config or {}).get("layers", 0))
     for b in batches:
         split = [(k, b, os.path.join(src, graph_name(name, k, b))) for k in SPLIT_KINDS]
         if all(os.path.isfile(p) for _, _, p in split):
             srcs += split
+        pieces = [(f"{pc}-{md}", b, os.path.join(src, graph_name(name, f"{pc}-{md}", b)))
+                  for pc in piece_names(layers) for md in PIECE_MODES] if layers else []
+        if pieces and all(os.path.isfile(p) for _, _, p in pieces):
+            srcs += pieces
     for _, _, p in srcs:
         if not os.path.isfile(p):
             raise PackageError(f"{p}: source graph not found")
@@ -174,7 +189,12 @@ def package(src: str, name: str, out: str, batches=(1, 8), schedule: str | None 
             facts = package_graph(m, p, w, wname, min_bytes, fp16)
             fn = graph_name(name, kind, b)
             onnx.save(m, os.path.join(out, fn))
-            graphs[f"{kind}_b{b}"] = {"file": fn, "kind": kind, "batch": b, **facts}
+            if "-" in kind:  # a layer piece
+                pc, md = kind.split("-")
+                entry = {"file": fn, "kind": "piece", "piece": pc, "mode": md, "batch": b}
+            else:
+                entry = {"file": fn, "kind": kind, "batch": b}
+            graphs[f"{kind}_b{b}"] = {**entry, **facts}
     finally:
         w.close()
     files = [g["file"] for g in graphs.values()] + [wname]

@@ -1,5 +1,8 @@
 """Export of a tiny model: standard ops only, opset 18, runs in onnxruntime and matches JAX."""
 
+import dataclasses
+import os
+
 import jax
 import numpy as np
 import onnx
@@ -8,6 +11,7 @@ import pytest
 
 from dip_train import export
 from dip_train.golden import random_inputs, tiny_params
+from dip_train.model import apply, init_params
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +96,68 @@ def test_broadcast_initializers_are_stored_small_and_expanded_exactly():
     xin = np.random.default_rng(0).standard_normal((4, 16, 8)).astype(np.float32)
     (out,) = ort.InferenceSession(m.SerializeToString()).run(None, {"x": xin})
     np.testing.assert_array_equal(out, xin * big)
+
+
+def _compose(run, cfg, inp, v):
+    """Forward and VJP of the whole denoiser from the layer pieces, the way the runtime's
+    two-thread executor composes them; ``run(piece, mode, *args)`` runs one piece."""
+    L = cfg.layers
+    keep = {}
+    o = run("pre", "fwdres", *[inp[k] for k in export.INPUT_NAMES])
+    h, c, keep["pre"] = o[0], o[1], o[2:]
+    for i in range(L):
+        ob = run(f"base{i}", "fwdres", h)
+        oc = run(f"ctrl{i}", "fwdres", c)
+        keep[f"base{i}"], keep[f"ctrl{i}"] = ob[1:], oc[2:]
+        h, c = ob[0] + oc[1], oc[0]
+    o = run("post", "fwdres", h)
+    x0, keep["post"] = o[0], o[1:]
+    (gh,) = run("post", "bwd", *keep["post"], v)
+    gc = np.zeros_like(gh)
+    for i in reversed(range(L)):
+        (gc,) = run(f"ctrl{i}", "bwd", *keep[f"ctrl{i}"], gc, gh)
+        (gh,) = run(f"base{i}", "bwd", *keep[f"base{i}"], gh)
+    (gx,) = run("pre", "bwd", *keep["pre"], gh, gc)
+    fwd_only = run("pre", "fwd", *[inp[k] for k in export.INPUT_NAMES])
+    h, c = fwd_only
+    for i in range(L):
+        (y,) = run(f"base{i}", "fwd", h)
+        c, z = run(f"ctrl{i}", "fwd", c)
+        h = y + z
+    (x0_fwd,) = run("post", "fwd", h)
+    return np.asarray(x0), np.asarray(gx), np.asarray(x0_fwd)
+
+
+def test_layer_pieces_compose_to_the_forward_and_vjp_in_onnxruntime(tmp_path):
+    cfg, p = tiny_params(seed=11)
+    cfg = dataclasses.replace(cfg, layers=2)
+    p = init_params(jax.random.PRNGKey(3), cfg)
+    # Non-zero ControlNet links, so the branch matters.
+    p["control"]["zero"] = [{"w": 0.05 * jax.random.normal(jax.random.PRNGKey(9 + i), z["w"].shape),
+                             "b": z["b"] + 0.01} for i, z in enumerate(p["control"]["zero"])]
+    res = export.export_model(p, cfg, str(tmp_path), "t", batches=(2,), layered=(2,))
+    files = {os.path.basename(r["path"]) for r in res}
+    for piece in ["pre", "post"] + [f"{k}{i}" for i in range(2) for k in ("base", "ctrl")]:
+        for mode in export.PIECE_MODES:
+            assert f"t_{piece}-{mode}_b2.onnx" in files
+    sessions = {}
+
+    def run(piece, mode, *args):
+        key = (piece, mode)
+        if key not in sessions:
+            sessions[key] = ort.InferenceSession(str(tmp_path / f"t_{piece}-{mode}_b2.onnx"))
+        s = sessions[key]
+        names = [i.name for i in s.get_inputs()]
+        assert len(names) == len(args), (piece, mode, names)
+        return s.run(None, dict(zip(names, [np.asarray(a) for a in args])))
+
+    for seed in (4, 5):
+        inp = random_inputs(np.random.default_rng(seed), cfg, 2)
+        y_ref, g_ref = jax.jit(export.vjp_fn(p, cfg))(*[inp[k] for k in export.INPUT_NAMES + ["v"]])
+        x0, gx, x0_fwd = _compose(run, cfg, inp, inp["v"])
+        assert _rel(x0, np.asarray(y_ref)) < 1e-4
+        assert _rel(x0_fwd, np.asarray(y_ref)) < 1e-4
+        assert _rel(gx, np.asarray(g_ref)) < 1e-4
+    # A wrong link (ControlNet left out) is detected: the test can fail.
+    assert _rel(np.asarray(jax.jit(lambda *a: apply(p, cfg, *a, use_control=False))(
+        *[inp[k] for k in export.INPUT_NAMES])), np.asarray(y_ref)) > 1e-3

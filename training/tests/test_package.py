@@ -118,3 +118,30 @@ def test_fp16_halves_the_weights_and_stays_close(tmp_path):
         err = package.fp16_error(os.path.join(GOLDEN, fn), os.path.join(out, fn),
                                  _feeds(kind, 1))
         assert 0 < err < 1e-2, err
+
+
+def test_layer_pieces_are_packaged_sharing_the_weights_of_the_whole_graphs(tmp_path):
+    from dip_train.golden import tiny_params
+
+    cfg, p = tiny_params(seed=7)
+    src = str(tmp_path / "src")
+    export.export_model(p, cfg, src, "t", batches=(1,), layered=(1,))
+    whole = package.package(src, "t", str(tmp_path / "whole"), (1,), None, None, min_bytes=MIN)
+    m = package.package(src, "t", str(tmp_path / "pkg"), (1,), None, cfg.to_dict(),
+                        min_bytes=MIN)
+    pieces = {k: g for k, g in m["graphs"].items() if g["kind"] == "piece"}
+    names = package.piece_names(cfg.layers)
+    assert len(pieces) == len(names) * len(package.PIECE_MODES)
+    assert {(g["piece"], g["mode"]) for g in pieces.values()} == {
+        (pc, md) for pc in names for md in package.PIECE_MODES}
+    # Without the config (no layer count) the pieces are left out.
+    assert not any(g["kind"] == "piece" for g in whole["graphs"].values())
+    # The pieces reference the same weight bytes: the weights file does not grow.
+    assert m["weights"]["bytes"] == whole["weights"]["bytes"]
+    package.verify(str(tmp_path / "pkg"))
+    # A packaged piece gives the source piece's outputs.
+    feeds = {"h": np.random.default_rng(1).standard_normal((1, cfg.tokens + 1, cfg.d))
+             .astype(np.float32)}
+    a = _run(os.path.join(src, "t_base0-fwd_b1.onnx"), feeds)
+    b = _run(os.path.join(str(tmp_path / "pkg"), "t_base0-fwd_b1.onnx"), feeds)
+    assert np.array_equal(a[0], b[0])

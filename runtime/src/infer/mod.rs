@@ -21,6 +21,7 @@
 //! `J^T v` at the same point, so this removes the forward pass the forward+VJP graph would
 //! recompute. Any other input falls back to the forward+VJP graph.
 
+mod layered;
 pub mod package;
 
 use std::path::{Path, PathBuf};
@@ -245,18 +246,60 @@ struct Backward {
     v: Arc<Tensor>,
 }
 
+/// A copy of the input that kept residuals belong to (x_t, t, action, hint, mask).
+#[derive(Debug)]
+pub(crate) struct KeptInput {
+    valid: bool,
+    x: Vec<f32>,
+    t: Vec<i32>,
+    action: Vec<i32>,
+    hint: Vec<f32>,
+    mask: Vec<f32>,
+}
+
+impl KeptInput {
+    fn new(s: &DenoiserShape) -> Self {
+        Self {
+            valid: false,
+            x: vec![0.0; s.motion_len()],
+            t: vec![0; s.batch],
+            action: vec![0; s.batch],
+            hint: vec![0.0; s.hint_len()],
+            mask: vec![0.0; s.mask_len()],
+        }
+    }
+
+    fn set(&mut self, inp: &DenoiserInput<'_>) {
+        self.x.copy_from_slice(inp.x_t);
+        self.t.copy_from_slice(inp.t);
+        self.action.copy_from_slice(inp.action);
+        self.hint.copy_from_slice(inp.hint);
+        self.mask.copy_from_slice(inp.mask);
+        self.valid = true;
+    }
+
+    fn clear(&mut self) {
+        self.valid = false;
+    }
+
+    fn matches(&self, inp: &DenoiserInput<'_>) -> bool {
+        self.valid
+            && inp.x_t == &self.x[..]
+            && inp.t == &self.t[..]
+            && inp.action == &self.action[..]
+            && inp.hint == &self.hint[..]
+            && inp.mask == &self.mask[..]
+    }
+}
+
 /// The VJP split at its residuals, and what the last `x0_keep` kept.
 struct Split {
     fwdres: Graph,
     bwd: Backward,
     /// Residuals of the last `fwdres` run (empty: nothing kept).
     kept: TVec<TValue>,
-    /// The input those residuals belong to: x_t, t, action, hint, mask.
-    kept_x: Vec<f32>,
-    kept_t: Vec<i32>,
-    kept_action: Vec<i32>,
-    kept_hint: Vec<f32>,
-    kept_mask: Vec<f32>,
+    /// The input those residuals belong to.
+    kept_input: KeptInput,
 }
 
 impl std::fmt::Debug for Split {
@@ -340,21 +383,12 @@ impl Split {
             fwdres: fr,
             bwd: Backward { state, v },
             kept: TVec::new(),
-            kept_x: vec![0.0; s.motion_len()],
-            kept_t: vec![0; s.batch],
-            kept_action: vec![0; s.batch],
-            kept_hint: vec![0.0; s.hint_len()],
-            kept_mask: vec![0.0; s.mask_len()],
+            kept_input: KeptInput::new(s),
         })
     }
 
     fn keeps(&self, inp: &DenoiserInput<'_>) -> bool {
-        !self.kept.is_empty()
-            && inp.x_t == &self.kept_x[..]
-            && inp.t == &self.kept_t[..]
-            && inp.action == &self.kept_action[..]
-            && inp.hint == &self.kept_hint[..]
-            && inp.mask == &self.kept_mask[..]
+        !self.kept.is_empty() && self.kept_input.matches(inp)
     }
 }
 
@@ -367,6 +401,8 @@ pub struct TractDenoiser {
     vjp: Graph,
     split: Option<Split>,
     use_split: bool,
+    layered: Option<layered::Layered>,
+    use_layered: bool,
 }
 
 impl TractDenoiser {
@@ -382,7 +418,50 @@ impl TractDenoiser {
             vjp: load_graph(vjp, &shape, true)?,
             split: None,
             use_split: true,
+            layered: None,
+            use_layered: true,
         })
+    }
+
+    /// Also load the layer pieces of a model with `layers` encoder layers (`file(piece,
+    /// mode)` names each graph) and start their ControlNet worker thread: every call then runs
+    /// the base and ControlNet branches on two threads ([`layered`]).
+    ///
+    /// # Errors
+    /// [`InferError`] naming the file when a piece cannot be loaded or the pieces do not fit
+    /// together.
+    pub fn with_layered(
+        mut self,
+        file: &dyn Fn(&str, &str) -> PathBuf,
+        layers: usize,
+    ) -> Result<Self, InferError> {
+        self.layered = Some(layered::Layered::load(file, layers, &self.shape)?);
+        Ok(self)
+    }
+
+    /// Whether the layer pieces (two-thread executor) are loaded.
+    pub fn has_layered(&self) -> bool {
+        self.layered.is_some()
+    }
+
+    /// Use the layer pieces when loaded (default) or the whole graphs (for comparisons; the
+    /// results agree to float rounding).
+    pub fn set_use_layered(&mut self, on: bool) {
+        self.use_layered = on;
+        if let Some(l) = &mut self.layered {
+            l.kept.clear();
+        }
+    }
+
+    /// The layered executor when in use.
+    fn layered_on(&mut self) -> Option<&mut layered::Layered> {
+        self.layered.as_mut().filter(|_| self.use_layered)
+    }
+
+    /// After a failure of the layered executor: log it, drop it (the whole graphs take over).
+    fn layered_failed(&mut self, e: &DenoiserError) {
+        log::warn!("layered denoiser failed ({e}); using the whole graphs from now on");
+        self.layered = None;
     }
 
     /// Also load the VJP split (`fwdres`, `bwd`), used by `x0_keep` / `vjp_last`.
@@ -421,13 +500,22 @@ impl TractDenoiser {
             pkg.graph(package::GraphKind::Vjp, batch)?,
             pkg.shape(batch),
         )?;
-        match (
+        let d = match (
             pkg.graph(package::GraphKind::FwdRes, batch),
             pkg.graph(package::GraphKind::Bwd, batch),
         ) {
-            (Ok(fr), Ok(bw)) => d.with_split(fr, bw),
-            _ => Ok(d),
+            (Ok(fr), Ok(bw)) => d.with_split(fr, bw)?,
+            _ => d,
+        };
+        if pkg.has_pieces(batch) {
+            let file = |piece: &str, mode: &str| {
+                pkg.piece(piece, mode, batch)
+                    .map(Path::to_path_buf)
+                    .unwrap_or_default()
+            };
+            return d.with_layered(&file, pkg.layers);
         }
+        Ok(d)
     }
 }
 
@@ -439,6 +527,12 @@ impl Denoiser for TractDenoiser {
     fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
         input.check(&self.shape)?;
         check_motion_buffer("out", out, &self.shape)?;
+        if let Some(l) = self.layered_on() {
+            match l.forward(input, out, false) {
+                Ok(()) => return Ok(()),
+                Err(e) => self.layered_failed(&e),
+            }
+        }
         let outs = self.fwd.run(input, None)?;
         copy_out(&outs[0], out)
     }
@@ -454,12 +548,31 @@ impl Denoiser for TractDenoiser {
         check_motion_buffer("v", v, &self.shape)?;
         check_motion_buffer("out_x0", out_x0, &self.shape)?;
         check_motion_buffer("out_grad", out_grad, &self.shape)?;
+        if let Some(l) = self.layered_on() {
+            match l
+                .forward(input, out_x0, true)
+                .and_then(|()| l.backward(v, out_grad))
+            {
+                Ok(()) => return Ok(()),
+                Err(e) => self.layered_failed(&e),
+            }
+        }
         let outs = self.vjp.run(input, Some(v))?;
         copy_out(&outs[0], out_x0)?;
         copy_out(&outs[1], out_grad)
     }
 
     fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        if self.layered_on().is_some() {
+            input.check(&self.shape)?;
+            check_motion_buffer("out", out, &self.shape)?;
+            if let Some(l) = self.layered_on() {
+                match l.forward(input, out, true) {
+                    Ok(()) => return Ok(()),
+                    Err(e) => self.layered_failed(&e),
+                }
+            }
+        }
         let Some(sp) = self.split.as_mut().filter(|_| self.use_split) else {
             return self.x0(input, out);
         };
@@ -470,11 +583,7 @@ impl Denoiser for TractDenoiser {
         copy_out(&outs[0], out)?;
         outs.remove(0);
         sp.kept = outs;
-        sp.kept_x.copy_from_slice(input.x_t);
-        sp.kept_t.copy_from_slice(input.t);
-        sp.kept_action.copy_from_slice(input.action);
-        sp.kept_hint.copy_from_slice(input.hint);
-        sp.kept_mask.copy_from_slice(input.mask);
+        sp.kept_input.set(input);
         Ok(())
     }
 
@@ -485,6 +594,15 @@ impl Denoiser for TractDenoiser {
         scratch_x0: &mut [f32],
         out_grad: &mut [f32],
     ) -> Result<(), DenoiserError> {
+        let shape = self.shape;
+        if let Some(l) = self.layered_on().filter(|l| l.kept.matches(input)) {
+            check_motion_buffer("v", v, &shape)?;
+            check_motion_buffer("out_grad", out_grad, &shape)?;
+            match l.backward(v, out_grad) {
+                Ok(()) => return Ok(()),
+                Err(e) => self.layered_failed(&e),
+            }
+        }
         let Some(sp) = self
             .split
             .as_mut()

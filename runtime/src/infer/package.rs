@@ -51,6 +51,34 @@ pub struct PackagedGraph {
     pub path: PathBuf,
 }
 
+/// One layer piece listed in a manifest (kind `piece`, `training/dip_train/export.py`'s
+/// `export_layered`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PackagedPiece {
+    /// `pre`, `base<i>`, `ctrl<i>` or `post`.
+    pub piece: String,
+    /// `fwd`, `fwdres` or `bwd`.
+    pub mode: String,
+    /// Fixed batch size.
+    pub batch: usize,
+    /// Path of the graph file.
+    pub path: PathBuf,
+}
+
+/// The piece names of a model with `layers` layers, in execution order.
+pub fn piece_names(layers: usize) -> Vec<String> {
+    let mut v = vec!["pre".to_string()];
+    for i in 0..layers {
+        v.push(format!("base{i}"));
+        v.push(format!("ctrl{i}"));
+    }
+    v.push("post".into());
+    v
+}
+
+/// The three modes of a piece.
+pub const PIECE_MODES: [&str; 3] = ["fwd", "fwdres", "bwd"];
+
 /// A verified model package on disk.
 #[derive(Debug, Clone)]
 pub struct ModelPackage {
@@ -59,6 +87,10 @@ pub struct ModelPackage {
     pub name: String,
     /// The graphs, in manifest order.
     pub graphs: Vec<PackagedGraph>,
+    /// The layer pieces (empty in packages without them).
+    pub pieces: Vec<PackagedPiece>,
+    /// Encoder layers of the model (`model.layers`; 0 when the manifest does not say).
+    pub layers: usize,
     /// The schedule JSON, when the package ships one.
     pub schedule: Option<PathBuf>,
     /// Weight storage type (`float32` or `float16`).
@@ -148,6 +180,7 @@ impl ModelPackage {
             .as_object()
             .ok_or_else(|| err(&mpath, "no `graphs` object".into()))?;
         let mut graphs = Vec::new();
+        let mut pieces = Vec::new();
         for (key, g) in gobj {
             let file = g["file"]
                 .as_str()
@@ -158,6 +191,31 @@ impl ModelPackage {
                     format!("graph {file} has no checksum in `files`"),
                 ));
             }
+            let batch_of = |g: &Value| {
+                g["batch"]
+                    .as_u64()
+                    .filter(|&b| b > 0)
+                    .map(|b| b as usize)
+                    .ok_or_else(|| err(&mpath, format!("graphs.{key}: no positive `batch`")))
+            };
+            if g["kind"].as_str() == Some("piece") {
+                let (Some(piece), Some(mode)) = (g["piece"].as_str(), g["mode"].as_str()) else {
+                    return Err(err(
+                        &mpath,
+                        format!("graphs.{key}: piece without piece/mode"),
+                    ));
+                };
+                if !PIECE_MODES.contains(&mode) {
+                    return Err(err(&mpath, format!("graphs.{key}: mode {mode:?}")));
+                }
+                pieces.push(PackagedPiece {
+                    piece: piece.to_string(),
+                    mode: mode.to_string(),
+                    batch: batch_of(g)?,
+                    path: dir.join(file),
+                });
+                continue;
+            }
             let kind = match g["kind"].as_str() {
                 Some("fwd") => GraphKind::Forward,
                 Some("vjp") => GraphKind::Vjp,
@@ -165,13 +223,9 @@ impl ModelPackage {
                 Some("bwd") => GraphKind::Bwd,
                 k => return Err(err(&mpath, format!("graphs.{key}: kind {k:?}"))),
             };
-            let batch = g["batch"]
-                .as_u64()
-                .filter(|&b| b > 0)
-                .ok_or_else(|| err(&mpath, format!("graphs.{key}: no positive `batch`")))?;
             graphs.push(PackagedGraph {
                 kind,
-                batch: batch as usize,
+                batch: batch_of(g)?,
                 path: dir.join(file),
             });
         }
@@ -195,6 +249,8 @@ impl ModelPackage {
             dir: dir.to_path_buf(),
             name: m["name"].as_str().unwrap_or("").to_string(),
             graphs,
+            pieces,
+            layers: dim("layers", 0)? as usize,
             schedule,
             weights_dtype: m["weights"]["dtype"]
                 .as_str()
@@ -238,6 +294,24 @@ impl ModelPackage {
             .ok_or_else(|| InferError::Package {
                 path: self.dir.join("manifest.json"),
                 msg: format!("no {} graph at batch {batch}", kind.key()),
+            })
+    }
+
+    /// Path of layer piece `piece` in `mode` at `batch`, when the package has it.
+    pub fn piece(&self, piece: &str, mode: &str, batch: usize) -> Option<&Path> {
+        self.pieces
+            .iter()
+            .find(|p| p.piece == piece && p.mode == mode && p.batch == batch)
+            .map(|p| p.path.as_path())
+    }
+
+    /// Whether every layer piece of the model (in every mode) is packaged at `batch`.
+    pub fn has_pieces(&self, batch: usize) -> bool {
+        self.layers > 0
+            && piece_names(self.layers).iter().all(|pc| {
+                PIECE_MODES
+                    .iter()
+                    .all(|md| self.piece(pc, md, batch).is_some())
             })
     }
 
