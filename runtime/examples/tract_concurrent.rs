@@ -69,6 +69,7 @@ fn main() {
                 d.vjp_last(&inp, &v, &mut scratch, &mut g[0]).unwrap();
             }
             let bwd = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+
             println!(
                 "round {round} {}: forward {fwd:.2} ms, forward keeping residuals {keep:.2} ms, backward {bwd:.2} ms",
                 if layered {

@@ -162,6 +162,9 @@ fn add(y: TValue, z: &TValue) -> Result<TValue, DenoiserError> {
 }
 
 enum ToWorker {
+    /// Nothing to do: sent before `pre` runs, so that the worker is awake (polling) when
+    /// [`ToWorker::Forward`] follows.
+    Wake,
     /// Run every ControlNet layer from `c_0`, sending each `z_i`; `keep`: with residuals.
     Forward { c: TValue, keep: bool },
     /// Run the ControlNet backward; the `g_h` of each layer follows as [`ToWorker::Grad`].
@@ -180,8 +183,9 @@ struct WorkerState {
 
 impl WorkerState {
     fn run(mut self, rx: Receiver<ToWorker>, tx: Sender<FromWorker>) {
-        while let Ok(msg) = rx.recv() {
+        while let Ok(msg) = recv_spin(&rx) {
             let ok = match msg {
+                ToWorker::Wake => true,
                 ToWorker::Forward { c, keep } => self.forward(c, keep, &tx),
                 ToWorker::Backward => self.backward(&rx, &tx),
                 ToWorker::Grad(_) => true, // left over from a failed call: ignore
@@ -216,7 +220,7 @@ impl WorkerState {
     fn backward(&mut self, rx: &Receiver<ToWorker>, tx: &Sender<FromWorker>) -> bool {
         let mut gc = self.zero.clone();
         for (piece, kept) in self.ctrl.iter_mut().zip(&self.kept).rev() {
-            let gh = match rx.recv() {
+            let gh = match recv_spin(rx) {
                 Ok(ToWorker::Grad(g)) => g,
                 Ok(_) => return tx.send(Err("backward: expected a gradient".into())).is_ok(),
                 Err(_) => return false,
@@ -236,8 +240,32 @@ fn send(tx: &Option<Sender<ToWorker>>, m: ToWorker) -> Result<(), DenoiserError>
         .ok_or_else(|| DenoiserError::Backend("ControlNet worker thread is gone".into()))
 }
 
+/// How long a thread polls for the other's next message before it sleeps: a message is
+/// usually due within a layer's time (~0.3 ms), and waking a sleeping thread costs tens of
+/// microseconds each time, several times per call.
+const SPIN: std::time::Duration = std::time::Duration::from_micros(200);
+
+/// `rx.recv()`, polling for up to [`SPIN`] first.
+fn recv_spin<T>(rx: &Receiver<T>) -> Result<T, std::sync::mpsc::RecvError> {
+    let t0 = std::time::Instant::now();
+    loop {
+        for _ in 0..64 {
+            match rx.try_recv() {
+                Ok(m) => return Ok(m),
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    return Err(std::sync::mpsc::RecvError);
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+            }
+        }
+        if t0.elapsed() > SPIN {
+            return rx.recv();
+        }
+    }
+}
+
 fn recv(rx: &Receiver<FromWorker>) -> Result<TValue, DenoiserError> {
-    match rx.recv() {
+    match recv_spin(rx) {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(DenoiserError::Backend(format!("ControlNet worker: {e}"))),
         Err(_) => Err(DenoiserError::Backend(
@@ -381,6 +409,7 @@ impl Layered {
         keep: bool,
     ) -> Result<(), DenoiserError> {
         self.kept.clear();
+        send(&self.tx, ToWorker::Wake)?;
         fill(&mut self.pre_in[0], inp.x_t)?;
         fill(&mut self.pre_in[1], inp.t)?;
         fill(&mut self.pre_in[2], inp.action)?;
@@ -416,11 +445,11 @@ impl Layered {
         v: &[f32],
         out_grad: &mut [f32],
     ) -> Result<(), DenoiserError> {
+        send(&self.tx, ToWorker::Backward)?;
         fill(&mut self.v, v)?;
         let mut gh = self
             .post
             .backward(&self.kept_post, &[TValue::from_const(self.v.clone())])?;
-        send(&self.tx, ToWorker::Backward)?;
         for (piece, kept) in self.base.iter_mut().zip(&self.kept_base).rev() {
             send(&self.tx, ToWorker::Grad(gh.clone()))?;
             gh = piece.backward(kept, &[gh])?;
