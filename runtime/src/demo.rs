@@ -98,15 +98,40 @@ impl ModelSpec {
         f.iter().all(|p| p.is_file()).then_some(f)
     }
 
-    /// Loads the forward and forward+VJP graphs, and the VJP split when present.
+    /// The file of layer piece `piece` in `mode` (`<name>_<piece>-<mode>_b<B>.onnx`).
+    pub fn piece_file(&self, piece: &str, mode: &str) -> PathBuf {
+        let (d, n, b) = (&self.dir, &self.name, self.batch);
+        d.join(format!("{n}_{piece}-{mode}_b{b}.onnx"))
+    }
+
+    /// The number of layers when every layer piece is present (`base0`, `base1`, ... up to
+    /// the first missing one, with `ctrl<i>`, `pre` and `post`, in all three modes): the
+    /// denoiser then runs its two branches on two threads.
+    pub fn piece_layers(&self) -> Option<usize> {
+        let layers = (0..)
+            .take_while(|i| self.piece_file(&format!("base{i}"), "fwd").is_file())
+            .count();
+        let all = crate::infer::package::piece_names(layers).iter().all(|pc| {
+            crate::infer::package::PIECE_MODES
+                .iter()
+                .all(|md| self.piece_file(pc, md).is_file())
+        });
+        (layers > 0 && all).then_some(layers)
+    }
+
+    /// Loads the forward and forward+VJP graphs, the VJP split and the layer pieces when
+    /// present.
     ///
     /// # Errors
     /// [`crate::infer::InferError`] naming the graph file that failed.
     pub fn load(&self) -> Result<TractDenoiser, crate::infer::InferError> {
         let [fwd, vjp, _] = self.files();
-        let d = TractDenoiser::load(&fwd, &vjp, DenoiserShape::dip(self.batch))?;
-        match self.split_files() {
-            Some([fr, bw]) => d.with_split(&fr, &bw),
+        let mut d = TractDenoiser::load(&fwd, &vjp, DenoiserShape::dip(self.batch))?;
+        if let Some([fr, bw]) = self.split_files() {
+            d = d.with_split(&fr, &bw)?;
+        }
+        match self.piece_layers() {
+            Some(layers) => d.with_layered(&|pc: &str, md: &str| self.piece_file(pc, md), layers),
             None => Ok(d),
         }
     }

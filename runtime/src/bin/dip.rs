@@ -157,10 +157,20 @@ fn parse_opts(args: &[String], task_is_file: bool) -> Result<DemoOptions> {
 fn demo(opts: &DemoOptions) -> Result<()> {
     println!("dip demo: task \"{}\"", opts.task);
     println!(
-        "model: {}/{}_*_b{}",
+        "model: {}/{}_*_b{}{}{}",
         opts.model.dir.display(),
         opts.model.name,
-        opts.model.batch
+        opts.model.batch,
+        if opts.model.split_files().is_some() {
+            "; VJP split"
+        } else {
+            ""
+        },
+        if opts.model.piece_layers().is_some() {
+            "; layer pieces (base and ControlNet branch on two threads)"
+        } else {
+            ""
+        }
     );
     println!(
         "guidance: {:?}, K = {}, scale {} ({})",
