@@ -192,3 +192,32 @@ fn pieces_that_do_not_fit_together_are_refused_naming_the_file() {
     assert!(!den.has_layered() && den.has_split());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn model_spec_finds_the_layer_pieces_by_file_name_and_only_when_all_are_there() {
+    let Some(dir) = models() else { return };
+    let spec = dip_runtime::demo::ModelSpec {
+        dir: dir.clone(),
+        ..Default::default()
+    };
+    assert_eq!(spec.piece_layers(), Some(4));
+    // A folder with one piece file missing has no layered form.
+    let d = std::env::temp_dir().join(format!("dip_infer_layered_spec_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    for e in std::fs::read_dir(&dir).expect("models dir") {
+        let name = e.expect("entry").file_name();
+        let n = name.to_string_lossy();
+        if n.contains("-") && !n.starts_with("student_ctrl2-bwd") {
+            std::fs::write(d.join(&name), b"").expect("touch");
+        }
+    }
+    let partial = dip_runtime::demo::ModelSpec {
+        dir: d.clone(),
+        ..Default::default()
+    };
+    assert_eq!(partial.piece_layers(), None);
+    std::fs::write(d.join("student_ctrl2-bwd_b1.onnx"), b"").expect("touch");
+    assert_eq!(partial.piece_layers(), Some(4));
+    let _ = std::fs::remove_dir_all(&d);
+}

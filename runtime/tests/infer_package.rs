@@ -186,6 +186,17 @@ fn malformed_manifests_are_refused_naming_the_manifest() {
     std::fs::write(&mp, v.to_string()).expect("write");
     let (_, msg) = package_err(&d);
     assert!(msg.contains("leaves the folder"), "{msg}");
+    // Layer piece entries need a piece name and one of the three modes.
+    let mut v: Value = serde_json::from_str(&good).expect("json");
+    let file = v["graphs"]["fwd_b1"]["file"].clone();
+    v["graphs"]["x-fwd_b1"] = serde_json::json!({"file": file, "kind": "piece", "batch": 1});
+    std::fs::write(&mp, v.to_string()).expect("write");
+    let (_, msg) = package_err(&d);
+    assert!(msg.contains("piece without piece/mode"), "{msg}");
+    v["graphs"]["x-fwd_b1"] = serde_json::json!({"file": file, "kind": "piece", "piece": "pre", "mode": "sideways", "batch": 1});
+    std::fs::write(&mp, v.to_string()).expect("write");
+    let (_, msg) = package_err(&d);
+    assert!(msg.contains("mode \"sideways\""), "{msg}");
     std::fs::remove_file(&mp).expect("rm");
     let (path, _) = package_err(&d);
     assert_eq!(path, mp);
