@@ -176,6 +176,28 @@ fn load_graph_outputs(
     })
 }
 
+/// Clears the upper halves of the vector registers (`vzeroupper`) after tract has run.
+///
+/// tract's AVX-512 / AVX2 kernels return with that state dirty, and the code compiled for the
+/// baseline x86-64 target (SSE, not VEX-encoded) that runs next on the same thread, ours
+/// included (FK, rewards, noise), then pays for every vector instruction: measured here,
+/// 11,040 normal draws take 0.2 ms before any tract call and 2.0 ms after one, 0.2 ms again
+/// after `vzeroupper` (`runtime/examples/avx_state.rs`). Every [`TractDenoiser`] call ends
+/// with it; a no-op on CPUs without AVX and on other architectures.
+pub fn clear_upper_vector_state() {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU has AVX (checked just above).
+        unsafe { zeroupper() }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn zeroupper() {
+    std::arch::x86_64::_mm256_zeroupper();
+}
+
 fn backend(e: impl std::fmt::Display) -> DenoiserError {
     DenoiserError::Backend(e.to_string())
 }
@@ -458,6 +480,19 @@ impl TractDenoiser {
         self.layered.as_mut().filter(|_| self.use_layered)
     }
 
+    /// [`Denoiser::x0`] without clearing the upper vector state afterwards (for
+    /// `examples/avx_state.rs`, which measures what that clearing is for).
+    ///
+    /// # Errors
+    /// As [`Denoiser::x0`].
+    pub fn x0_uncleared(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        out: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        self.x0_run(input, out)
+    }
+
     /// After a failure of the layered executor: log it, drop it (the whole graphs take over).
     fn layered_failed(&mut self, e: &DenoiserError) {
         log::warn!("layered denoiser failed ({e}); using the whole graphs from now on");
@@ -519,12 +554,8 @@ impl TractDenoiser {
     }
 }
 
-impl Denoiser for TractDenoiser {
-    fn shape(&self) -> DenoiserShape {
-        self.shape
-    }
-
-    fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+impl TractDenoiser {
+    fn x0_run(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
         input.check(&self.shape)?;
         check_motion_buffer("out", out, &self.shape)?;
         if let Some(l) = self.layered_on() {
@@ -537,7 +568,7 @@ impl Denoiser for TractDenoiser {
         copy_out(&outs[0], out)
     }
 
-    fn x0_vjp(
+    fn x0_vjp_run(
         &mut self,
         input: &DenoiserInput<'_>,
         v: &[f32],
@@ -562,7 +593,11 @@ impl Denoiser for TractDenoiser {
         copy_out(&outs[1], out_grad)
     }
 
-    fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+    fn x0_keep_run(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        out: &mut [f32],
+    ) -> Result<(), DenoiserError> {
         if self.layered_on().is_some() {
             input.check(&self.shape)?;
             check_motion_buffer("out", out, &self.shape)?;
@@ -574,7 +609,7 @@ impl Denoiser for TractDenoiser {
             }
         }
         let Some(sp) = self.split.as_mut().filter(|_| self.use_split) else {
-            return self.x0(input, out);
+            return self.x0_run(input, out);
         };
         input.check(&self.shape)?;
         check_motion_buffer("out", out, &self.shape)?;
@@ -587,7 +622,7 @@ impl Denoiser for TractDenoiser {
         Ok(())
     }
 
-    fn vjp_last(
+    fn vjp_last_run(
         &mut self,
         input: &DenoiserInput<'_>,
         v: &[f32],
@@ -608,7 +643,7 @@ impl Denoiser for TractDenoiser {
             .as_mut()
             .filter(|sp| self.use_split && sp.keeps(input))
         else {
-            return self.x0_vjp(input, v, scratch_x0, out_grad);
+            return self.x0_vjp_run(input, v, scratch_x0, out_grad);
         };
         check_motion_buffer("v", v, &self.shape)?;
         check_motion_buffer("out_grad", out_grad, &self.shape)?;
@@ -621,5 +656,48 @@ impl Denoiser for TractDenoiser {
             .run(ins)
             .map_err(|e| backend(format!("{e:#}")))?;
         copy_out(&outs[0], out_grad)
+    }
+}
+
+/// Every call ends with [`clear_upper_vector_state`] (see there why).
+impl Denoiser for TractDenoiser {
+    fn shape(&self) -> DenoiserShape {
+        self.shape
+    }
+
+    fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        let r = self.x0_run(input, out);
+        clear_upper_vector_state();
+        r
+    }
+
+    fn x0_vjp(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        out_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        let r = self.x0_vjp_run(input, v, out_x0, out_grad);
+        clear_upper_vector_state();
+        r
+    }
+
+    fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
+        let r = self.x0_keep_run(input, out);
+        clear_upper_vector_state();
+        r
+    }
+
+    fn vjp_last(
+        &mut self,
+        input: &DenoiserInput<'_>,
+        v: &[f32],
+        scratch_x0: &mut [f32],
+        out_grad: &mut [f32],
+    ) -> Result<(), DenoiserError> {
+        let r = self.vjp_last_run(input, v, scratch_x0, out_grad);
+        clear_upper_vector_state();
+        r
     }
 }
