@@ -22,9 +22,10 @@ use super::model::{BodyModel, MAX_INFLUENCES};
 use super::skeleton::{NUM_JOINTS, PARENTS};
 
 pub use crate::motion::pose::POSE_DIM;
-use crate::motion::rotation::skew;
 /// Offset of the root translation in a frame.
 pub const TRANS_OFFSET: usize = crate::motion::pose::TRANS.start;
+/// Components per joint and frame in [`FkState`]'s frame-minor layout (`G` then `p`).
+const COLS: usize = 12;
 
 /// A point rigidly attached to the skeleton by linear blend skinning.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -92,6 +93,11 @@ pub struct FkState {
     pos: Vec<Vec3>,
     /// The axis-angle inputs, `frames * 22` (for the Rodrigues derivative).
     aa: Vec<Vec3>,
+    /// Their Rodrigues coefficients `(A, B, C1, C2)`, kept for the VJP.
+    coef: Vec<[f32; 4]>,
+    /// The same transforms frame-minor for SIMD over frames: `cols[(j * 12 + c) * frames + f]`,
+    /// `c` = the 9 entries of `G_j` (column-major) then the 3 of `p_j`.
+    cols: Vec<f32>,
 }
 
 impl FkState {
@@ -104,6 +110,8 @@ impl FkState {
             global: Vec::with_capacity(n),
             pos: Vec::with_capacity(n),
             aa: Vec::with_capacity(n),
+            coef: Vec::with_capacity(n),
+            cols: Vec::with_capacity(n * COLS),
         }
     }
 
@@ -164,6 +172,26 @@ impl FkGrad {
             *g += *d;
         }
     }
+
+    /// Adds the gradient `d` of one skinned point at `frame` (what
+    /// [`ForwardKinematics::accumulate_points`] does per point, for sparse gradients).
+    ///
+    /// # Panics
+    /// If `frame` is outside the reset size.
+    #[inline]
+    pub fn add_point(&mut self, frame: usize, point: &SkinnedPoint, d: Vec3) {
+        let b = frame * NUM_JOINTS;
+        assert!(b < self.pos.len(), "frame outside the reset size");
+        for k in 0..MAX_INFLUENCES {
+            let w = point.weights[k];
+            if w != 0.0 {
+                let j = b + point.joints[k] as usize;
+                let wd = w * d;
+                self.pos[j] += wd;
+                self.rot[j] += outer(wd, point.offsets[k]);
+            }
+        }
+    }
 }
 
 /// Forward kinematics for one body: precomputed bone offsets and the marker set.
@@ -209,13 +237,17 @@ impl ForwardKinematics {
         state.global.resize(n, Mat3::IDENTITY);
         state.pos.resize(n, Vec3::ZERO);
         state.aa.resize(n, Vec3::ZERO);
+        state.coef.resize(n, [0.0; 4]);
         for f in 0..frames {
             let pose = &poses[f * POSE_DIM..(f + 1) * POSE_DIM];
             let base = f * NUM_JOINTS;
             for j in 0..NUM_JOINTS {
                 let a = Vec3::new(pose[3 * j], pose[3 * j + 1], pose[3 * j + 2]);
-                let r = rodrigues(a);
+                let t2 = a.length_squared();
+                let c = rodrigues_coeffs(t2);
+                let r = rodrigues_with(a, t2, c.0, c.1);
                 state.aa[base + j] = a;
+                state.coef[base + j] = [c.0, c.1, c.2, c.3];
                 state.local[base + j] = r;
                 if j == 0 {
                     let t = Vec3::new(
@@ -231,6 +263,111 @@ impl ForwardKinematics {
                     state.global[base + j] = gp * r;
                     state.pos[base + j] = state.pos[p] + gp * self.bone[j];
                 }
+            }
+        }
+        state.cols.resize(n * COLS, 0.0);
+        for j in 0..NUM_JOINTS {
+            let c = &mut state.cols[j * COLS * frames..(j + 1) * COLS * frames];
+            for f in 0..frames {
+                let g = state.global[f * NUM_JOINTS + j].to_cols_array();
+                let p = state.pos[f * NUM_JOINTS + j];
+                for (k, v) in g.into_iter().chain(p.to_array()).enumerate() {
+                    c[k * frames + f] = v;
+                }
+            }
+        }
+    }
+
+    /// Positions of a skinned point set over a range of frames (`out.len() = frames.len() *
+    /// set.len()`, frame-major, local to the range), computed point by point with
+    /// [`ForwardKinematics::skin_point_frames`] (SIMD over frames) through the caller's
+    /// coordinate buffers `tmp` (resized to `frames.len()`; no allocation within capacity).
+    /// Bit for bit as [`ForwardKinematics::skin_frame`].
+    ///
+    /// # Panics
+    /// If `out` has the wrong length or the range is outside the last forward pass.
+    pub fn skin_points_by_point(
+        &self,
+        state: &FkState,
+        set: &PointSet,
+        frames: core::ops::Range<usize>,
+        out: &mut [Vec3],
+        tmp: &mut [Vec<f32>; 3],
+    ) {
+        let (len, np) = (frames.len(), set.points.len());
+        assert_eq!(out.len(), len * np, "output length");
+        let [x, y, z] = tmp;
+        for v in [&mut *x, &mut *y, &mut *z] {
+            v.clear();
+            v.resize(len, 0.0);
+        }
+        for (i, sp) in set.points.iter().enumerate() {
+            self.skin_point_frames(state, sp, frames.clone(), x, y, z);
+            for (l, o) in out[i..].iter_mut().step_by(np).take(len).enumerate() {
+                *o = Vec3::new(x[l], y[l], z[l]);
+            }
+        }
+    }
+
+    /// One point's position at one frame of the last forward pass (bit for bit as
+    /// [`ForwardKinematics::skin_frame`] and [`ForwardKinematics::skin_point_frames`]).
+    ///
+    /// # Panics
+    /// If the frame is out of range.
+    #[inline]
+    pub fn skin_point_at(&self, state: &FkState, point: &SkinnedPoint, frame: usize) -> Vec3 {
+        let (mut x, mut y, mut z) = ([0.0f32], [0.0f32], [0.0f32]);
+        self.skin_point_frames(state, point, frame..frame + 1, &mut x, &mut y, &mut z);
+        Vec3::new(x[0], y[0], z[0])
+    }
+
+    /// One point's positions over a range of frames of the last forward pass, as three
+    /// coordinate slices (`x.len() = y.len() = z.len() = frames.len()`): SIMD over frames.
+    ///
+    /// The same products and sums, in the same order, as [`ForwardKinematics::skin_frame`],
+    /// so the positions are bit for bit the same.
+    ///
+    /// # Panics
+    /// If a slice has the wrong length or the range is outside the last forward pass.
+    pub fn skin_point_frames(
+        &self,
+        state: &FkState,
+        point: &SkinnedPoint,
+        frames: core::ops::Range<usize>,
+        x: &mut [f32],
+        y: &mut [f32],
+        z: &mut [f32],
+    ) {
+        let len = frames.len();
+        assert!(frames.end <= state.frames, "frames out of range");
+        assert!(
+            x.len() == len && y.len() == len && z.len() == len,
+            "output length"
+        );
+        x.fill(0.0);
+        y.fill(0.0);
+        z.fill(0.0);
+        let n = state.frames;
+        for k in 0..MAX_INFLUENCES {
+            let w = point.weights[k];
+            if w == 0.0 {
+                continue;
+            }
+            let o = point.offsets[k];
+            let base = point.joints[k] as usize * COLS * n;
+            let col = |c: usize| {
+                let s = base + c * n + frames.start;
+                &state.cols[s..s + len]
+            };
+            let (g0, g1, g2, g3, g4, g5) = (col(0), col(1), col(2), col(3), col(4), col(5));
+            let (g6, g7, g8, p0, p1, p2) = (col(6), col(7), col(8), col(9), col(10), col(11));
+            for f in 0..len {
+                let vx = g0[f] * o.x + g3[f] * o.y + g6[f] * o.z + p0[f];
+                let vy = g1[f] * o.x + g4[f] * o.y + g7[f] * o.z + p1[f];
+                let vz = g2[f] * o.x + g5[f] * o.y + g8[f] * o.z + p2[f];
+                x[f] += w * vx;
+                y[f] += w * vy;
+                z[f] += w * vz;
             }
         }
     }
@@ -343,10 +480,10 @@ impl ForwardKinematics {
                     outer(gpos, self.bone[j]) + grot * state.local[base + j].transpose();
                 grad.rot[p] += g_par_rot;
                 let g_local = gparent.transpose() * grot;
-                let da = rodrigues_vjp(state.aa[base + j], g_local);
+                let da = rodrigues_vjp_with(state.aa[base + j], state.coef[base + j], g_local);
                 out[3 * j..3 * j + 3].copy_from_slice(&da.to_array());
             }
-            let da = rodrigues_vjp(state.aa[base], grad.rot[base]);
+            let da = rodrigues_vjp_with(state.aa[base], state.coef[base], grad.rot[base]);
             out[0..3].copy_from_slice(&da.to_array());
             let gt = grad.pos[base];
             out[TRANS_OFFSET..TRANS_OFFSET + 3].copy_from_slice(&gt.to_array());
@@ -389,12 +526,6 @@ fn skew_part(m: Mat3) -> Vec3 {
     )
 }
 
-/// Frobenius inner product.
-#[inline]
-fn frob(a: Mat3, b: Mat3) -> f32 {
-    a.x_axis.dot(b.x_axis) + a.y_axis.dot(b.y_axis) + a.z_axis.dot(b.z_axis)
-}
-
 /// Rodrigues coefficients `(A, B, C1, C2)` of `R = I + A K + B K^2` with
 /// `A = sin t / t`, `B = (1 - cos t) / t^2`, `C1 = A'(t) / t`, `C2 = B'(t) / t`;
 /// Taylor series below 0.3 rad, where the closed forms cancel.
@@ -423,9 +554,23 @@ fn rodrigues_coeffs(theta2: f32) -> (f32, f32, f32, f32) {
 /// Axis-angle to rotation matrix (Rodrigues), stable at 0.
 #[inline]
 pub fn rodrigues(a: Vec3) -> Mat3 {
-    let (ca, cb, _, _) = rodrigues_coeffs(a.length_squared());
-    let k = skew(a);
-    Mat3::IDENTITY + k * ca + (k * k) * cb
+    let t2 = a.length_squared();
+    let (ca, cb, _, _) = rodrigues_coeffs(t2);
+    rodrigues_with(a, t2, ca, cb)
+}
+
+/// `R = I + A K + B K^2` written out with `K^2 = a a^T - |a|^2 I` (no matrix products):
+/// `R = (1 - B |a|^2) I + A [a]x + B a a^T`.
+#[inline]
+fn rodrigues_with(a: Vec3, theta2: f32, ca: f32, cb: f32) -> Mat3 {
+    let d = 1.0 - cb * theta2;
+    let b = cb * a;
+    let s = ca * a;
+    Mat3::from_cols(
+        Vec3::new(d + b.x * a.x, b.y * a.x + s.z, b.z * a.x - s.y),
+        Vec3::new(b.x * a.y - s.z, d + b.y * a.y, b.z * a.y + s.x),
+        Vec3::new(b.x * a.z + s.y, b.y * a.z - s.x, d + b.z * a.z),
+    )
 }
 
 /// Gradient with respect to the axis-angle `a` of `<g, R(a)>` for a matrix gradient `g`.
@@ -433,11 +578,25 @@ pub fn rodrigues(a: Vec3) -> Mat3 {
 /// Uses `dR/da_i = A E_i + B (E_i K + K E_i) + a_i (C1 K + C2 K^2)`, `E_i = [e_i]x`.
 #[inline]
 pub fn rodrigues_vjp(a: Vec3, g: Mat3) -> Vec3 {
-    let (ca, cb, c1, c2) = rodrigues_coeffs(a.length_squared());
-    let k = skew(a);
-    let kk = k * k;
-    ca * skew_part(g) - cb * (skew_part(g * k) + skew_part(k * g))
-        + a * (c1 * frob(g, k) + c2 * frob(g, kk))
+    let c = rodrigues_coeffs(a.length_squared());
+    rodrigues_vjp_with(a, [c.0, c.1, c.2, c.3], g)
+}
+
+/// [`rodrigues_vjp`] with the coefficients `(A, B, C1, C2)` of the forward pass, the matrix
+/// products written out: with `w = vee(g - g^T)` and `S = g + g^T`,
+/// `<g, E_i> = w_i`, `vee(gK - (gK)^T + Kg - (Kg)^T) = (tr S) a - S a`,
+/// `<g, K> = a.w`, `<g, K^2> = a^T g a - |a|^2 tr g`.
+#[inline]
+fn rodrigues_vjp_with(a: Vec3, c: [f32; 4], g: Mat3) -> Vec3 {
+    let [ca, cb, c1, c2] = c;
+    let w = skew_part(g);
+    let tr = g.x_axis.x + g.y_axis.y + g.z_axis.z;
+    let ga = g * a;
+    let gta = Vec3::new(g.x_axis.dot(a), g.y_axis.dot(a), g.z_axis.dot(a));
+    let sym = (2.0 * tr) * a - (ga + gta);
+    let fk = a.dot(w);
+    let fkk = a.dot(ga) - a.length_squared() * tr;
+    ca * w - cb * sym + a * (c1 * fk + c2 * fkk)
 }
 
 #[cfg(test)]
@@ -801,6 +960,95 @@ mod tests {
         fk.forward(&canon, &mut st);
         for (a, b) in st.joints().iter().zip(&before) {
             assert!((*a - *b).length() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn per_point_skinning_over_frames_is_bit_for_bit_the_per_frame_skinning() {
+        let mut rng = Rng(31);
+        let body = BodyModel::embedded();
+        let fk = ForwardKinematics::new(body);
+        let frames = 13;
+        let mut poses = random_clip(&mut rng, frames, 2.0);
+        for v in poses.iter_mut().skip(TRANS_OFFSET).step_by(POSE_DIM) {
+            *v *= 40.0;
+        }
+        let mut st = FkState::with_capacity(frames);
+        fk.forward(&poses, &mut st);
+        let set = PointSet::from_vertices(body, (0..body.vertices.len() as u32).step_by(37));
+        let mut want = vec![Vec3::ZERO; frames * set.len()];
+        fk.skin_points(&st, &set, &mut want);
+        let mut tmp: [Vec<f32>; 3] = Default::default();
+        let mut got = vec![Vec3::ZERO; frames * set.len()];
+        fk.skin_points_by_point(&st, &set, 0..frames, &mut got, &mut tmp);
+        assert_eq!(got, want);
+        // A sub-range, and single points at single frames.
+        let mut part = vec![Vec3::ZERO; 4 * set.len()];
+        fk.skin_points_by_point(&st, &set, 5..9, &mut part, &mut tmp);
+        assert_eq!(part[..], want[5 * set.len()..9 * set.len()]);
+        for (i, sp) in set.points.iter().enumerate().step_by(11) {
+            for f in 0..frames {
+                assert_eq!(fk.skin_point_at(&st, sp, f), want[f * set.len() + i]);
+            }
+        }
+    }
+
+    #[test]
+    fn sparse_point_gradients_accumulate_as_the_dense_ones() {
+        let mut rng = Rng(32);
+        let body = BodyModel::embedded();
+        let fk = ForwardKinematics::new(body);
+        let frames = 6;
+        let poses = random_clip(&mut rng, frames, 1.0);
+        let mut st = FkState::with_capacity(frames);
+        fk.forward(&poses, &mut st);
+        let set = PointSet::from_vertices(body, (0..body.vertices.len() as u32).step_by(101));
+        let np = set.len();
+        let mut dense = vec![Vec3::ZERO; frames * np];
+        let mut sparse = FkGrad::with_capacity(frames);
+        sparse.reset(frames);
+        for k in 0..40 {
+            let (f, i) = ((k * 7) % frames, (k * 13) % np);
+            let d = rng.vec3();
+            dense[f * np + i] += d;
+            sparse.add_point(f, &set.points[i], d);
+        }
+        let mut g = FkGrad::with_capacity(frames);
+        g.reset(frames);
+        fk.accumulate_points(&st, &set, &dense, &mut g);
+        let (mut a, mut b) = (vec![0.0; poses.len()], vec![0.0; poses.len()]);
+        fk.backprop(&st, &mut g, &mut a);
+        fk.backprop(&st, &mut sparse, &mut b);
+        let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() <= 1e-5 * scale, "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn rodrigues_vjp_closed_form_matches_the_matrix_product_form() {
+        let mut rng = Rng(33);
+        for scale in [0.0f32, 1e-4, 0.2, 0.31, 1.0, 3.0] {
+            for _ in 0..20 {
+                let a = scale * rng.vec3();
+                let g = Mat3::from_cols(rng.vec3(), rng.vec3(), rng.vec3());
+                // dR/da_i = A E_i + B (E_i K + K E_i) + a_i (C1 K + C2 K^2), by products.
+                let (ca, cb, c1, c2) = rodrigues_coeffs(a.length_squared());
+                let k = crate::motion::rotation::skew(a);
+                let kk = k * k;
+                let frob = |x: Mat3, y: Mat3| {
+                    x.x_axis.dot(y.x_axis) + x.y_axis.dot(y.y_axis) + x.z_axis.dot(y.z_axis)
+                };
+                let want = ca * skew_part(g) - cb * (skew_part(g * k) + skew_part(k * g))
+                    + a * (c1 * frob(g, k) + c2 * frob(g, kk));
+                let got = rodrigues_vjp(a, g);
+                assert!(
+                    (got - want).length() < 1e-5 * (1.0 + want.length()),
+                    "{got} vs {want}"
+                );
+                let r = Mat3::IDENTITY + k * ca + kk * cb;
+                assert!(rodrigues(a).abs_diff_eq(r, 1e-6));
+            }
         }
     }
 }

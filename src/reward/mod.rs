@@ -46,6 +46,8 @@ pub mod terms;
 #[cfg(test)]
 mod tests;
 
+use std::time::{Duration, Instant};
+
 use glam::{Vec2, Vec3};
 
 use crate::body::BodyModel;
@@ -53,7 +55,7 @@ use crate::body::fk::{FkGrad, FkState, ForwardKinematics, POSE_DIM, PointSet};
 use crate::body::skeleton::{NUM_JOINTS, joint};
 pub use crate::motion::pose::FPS;
 use field::SceneField;
-use terms::FacingJoints;
+use terms::{FacingJoints, FrameMinima, PointGrad};
 
 /// The action a clip performs (it selects reward weights, contact sets and goal form).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -295,36 +297,68 @@ pub struct RewardScratch {
     d_joints: Vec<Vec3>,
     markers: Vec<Vec3>,
     d_markers: Vec<Vec3>,
+    sdf_d: Vec<f32>,
+    sdf_g: Vec<Vec3>,
+    /// The seat set over the goal's final frames only (`tail * ns`), with its SDF.
+    seat: Vec<Vec3>,
+    seat_sdf_d: Vec<f32>,
+    seat_sdf_g: Vec<Vec3>,
+    /// Trajectories of a block of [`FOOT_BLOCK`] foot points, coordinate-major per point
+    /// (`point * frames + f`).
+    px: Vec<f32>,
+    py: Vec<f32>,
+    pz: Vec<f32>,
+    /// One point's coordinates over the clip, for the markers and the seat set.
+    coords: [Vec<f32>; 3],
+    /// Per-frame minima over the foot points.
+    minima: FrameMinima,
+    /// Sparse point gradients of the feet and of the seat set.
+    feet_grads: Vec<PointGrad>,
+    seat_grads: Vec<PointGrad>,
+    /// Buffers of [`Rewards::evaluate_reference`] only (sized on its first use).
+    dense: DenseScratch,
+}
+
+/// The dense per-point buffers of [`Rewards::evaluate_reference`].
+#[derive(Clone, Debug, Default)]
+struct DenseScratch {
     feet: Vec<Vec3>,
     d_feet: Vec<Vec3>,
     seat: Vec<Vec3>,
     d_seat: Vec<Vec3>,
-    sdf_d: Vec<f32>,
-    sdf_g: Vec<Vec3>,
     seat_sdf_d: Vec<f32>,
     seat_sdf_g: Vec<Vec3>,
 }
+
+/// Foot points skinned per block before their minima are folded (the block's trajectories,
+/// `3 * 16 * 160` floats for a 160-frame clip, stay in the L1 cache).
+const FOOT_BLOCK: usize = 16;
 
 impl RewardScratch {
     /// Scratch sized for clips of up to `frames` frames (no allocation for those).
     pub fn new(rewards: &Rewards, frames: usize) -> Self {
         let nm = frames * rewards.fk.markers.len();
-        let nf = frames * rewards.feet.len();
         let ns = frames * rewards.gluteus.len().max(rewards.back.len());
+        let nb = FOOT_BLOCK * frames;
         Self {
             state: FkState::with_capacity(frames),
             grad: FkGrad::with_capacity(frames),
             d_joints: Vec::with_capacity(frames * NUM_JOINTS),
             markers: Vec::with_capacity(nm),
             d_markers: Vec::with_capacity(nm),
-            feet: Vec::with_capacity(nf),
-            d_feet: Vec::with_capacity(nf),
-            seat: Vec::with_capacity(ns),
-            d_seat: Vec::with_capacity(ns),
             sdf_d: Vec::with_capacity(nm),
             sdf_g: Vec::with_capacity(nm),
+            seat: Vec::with_capacity(ns),
             seat_sdf_d: Vec::with_capacity(ns),
             seat_sdf_g: Vec::with_capacity(ns),
+            px: Vec::with_capacity(nb),
+            py: Vec::with_capacity(nb),
+            pz: Vec::with_capacity(nb),
+            coords: std::array::from_fn(|_| Vec::with_capacity(frames)),
+            minima: FrameMinima::with_capacity(frames),
+            feet_grads: Vec::with_capacity(3 * frames),
+            seat_grads: Vec::with_capacity(frames),
+            dense: DenseScratch::default(),
         }
     }
 
@@ -333,9 +367,50 @@ impl RewardScratch {
         self.state.joints()
     }
 
-    /// Marker positions of the last evaluated clip (`frames * 67`).
+    /// Marker positions of the last evaluated clip (`frames * 67`); empty when that
+    /// evaluation did not read them (a gradient with penetration weight 0).
     pub fn markers(&self) -> &[Vec3] {
         &self.markers
+    }
+}
+
+/// Time spent in the parts of [`Rewards::evaluate_profiled`], accumulated over its calls.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RewardPhases {
+    /// Forward kinematics: the joints and the skinned points the evaluated terms read.
+    pub fk: Duration,
+    /// The terms: losses, minima, SDF queries, their point gradients.
+    pub terms: Duration,
+    /// The VJP: point gradients into joint gradients, then back to the poses.
+    pub vjp: Duration,
+    /// Calls accumulated.
+    pub calls: u32,
+}
+
+/// A stopwatch that charges each lap to one of the [`RewardPhases`]; idle without them.
+struct Laps<'a> {
+    phases: Option<&'a mut RewardPhases>,
+    at: Option<Instant>,
+}
+
+impl<'a> Laps<'a> {
+    /// Counts a call in `phases` and starts the watch.
+    fn new(mut phases: Option<&'a mut RewardPhases>) -> Self {
+        if let Some(p) = phases.as_deref_mut() {
+            p.calls += 1;
+        }
+        let at = phases.as_ref().map(|_| Instant::now());
+        Self { phases, at }
+    }
+
+    /// Charges the time since the last lap to `part`.
+    #[inline]
+    fn lap(&mut self, part: fn(&mut RewardPhases) -> &mut Duration) {
+        if let (Some(p), Some(at)) = (self.phases.as_deref_mut(), self.at.as_mut()) {
+            let now = Instant::now();
+            *part(p) += now - *at;
+            *at = now;
+        }
     }
 }
 
@@ -406,9 +481,15 @@ impl Rewards {
         }
     }
 
-    /// Evaluates all six terms on one clip (`poses.len() = S * 69`, `S >= 1`) and, with
+    /// Evaluates the six terms on one clip (`poses.len() = S * 69`, `S >= 1`) and, with
     /// `grad_out` (`S * 69`, overwritten), the gradient of the weighted total loss with
     /// respect to the poses.
+    ///
+    /// Without `grad_out` every term is evaluated (the breakdown is complete). With it, a
+    /// term whose weight is 0 is skipped and reads 0 in the breakdown: it adds nothing to
+    /// the total or the gradient, so neither changes, and no point set only it reads is
+    /// skinned (locomotion reads no markers and no SDF; lie skins no feet). Use a call
+    /// without `grad_out` for a complete breakdown.
     ///
     /// # Panics
     /// If `poses.len()` is not a positive multiple of 69, `grad_out` has another length, or
@@ -421,6 +502,315 @@ impl Rewards {
         scratch: &mut RewardScratch,
         grad_out: Option<&mut [f32]>,
     ) -> RewardBreakdown {
+        self.evaluate_inner(poses, task, scene, scratch, grad_out, None)
+    }
+
+    /// [`Rewards::evaluate`], adding the time of each part to `phases`.
+    ///
+    /// # Panics
+    /// As [`Rewards::evaluate`].
+    pub fn evaluate_profiled<F: SceneField + ?Sized>(
+        &self,
+        poses: &[f32],
+        task: &RewardTask<'_>,
+        scene: &F,
+        scratch: &mut RewardScratch,
+        grad_out: Option<&mut [f32]>,
+        phases: &mut RewardPhases,
+    ) -> RewardBreakdown {
+        self.evaluate_inner(poses, task, scene, scratch, grad_out, Some(phases))
+    }
+
+    fn evaluate_inner<F: SceneField + ?Sized>(
+        &self,
+        poses: &[f32],
+        task: &RewardTask<'_>,
+        scene: &F,
+        scratch: &mut RewardScratch,
+        grad_out: Option<&mut [f32]>,
+        phases: Option<&mut RewardPhases>,
+    ) -> RewardBreakdown {
+        assert!(
+            !poses.is_empty() && poses.len() % POSE_DIM == 0,
+            "poses must be S x 69 with S >= 1"
+        );
+        assert_eq!(
+            task.history.len() % NUM_JOINTS,
+            0,
+            "history must be H x 22 joints"
+        );
+        let frames = poses.len() / POSE_DIM;
+        if let Some(g) = grad_out.as_deref() {
+            assert_eq!(g.len(), poses.len(), "gradient length");
+        }
+        let mut laps = Laps::new(phases);
+        let want_grad = grad_out.is_some();
+        let ws = self.weights;
+        let w = if want_grad { ws } else { RewardWeights::ZERO };
+        // Which terms run: all for a value, those with a nonzero weight for a gradient.
+        let on = |weight: f32| !want_grad || weight != 0.0;
+        let seat = if on(ws.contact) {
+            self.seat_set(task.action)
+        } else {
+            None
+        };
+        let floor_contact = on(ws.contact) && seat.is_none();
+        let skating_on = on(ws.skating);
+        let p = &self.params;
+        let floor = scene.floor_height();
+        let s = scratch;
+
+        self.fk.forward(poses, &mut s.state);
+        laps.lap(|t| &mut t.fk);
+        refill(&mut s.d_joints, frames * NUM_JOINTS, Vec3::ZERO);
+        let joints = s.state.joints();
+        let hist_frames = (task.history.len() / NUM_JOINTS).min(frames);
+
+        let history = if on(ws.history) {
+            terms::history_mse(joints, task.history, NUM_JOINTS, w.history, &mut s.d_joints)
+        } else {
+            0.0
+        };
+        let smoothness = if on(ws.smoothness) {
+            terms::accel_hinge(
+                joints,
+                NUM_JOINTS,
+                p.fps,
+                p.eps_acc,
+                w.smoothness,
+                &mut s.d_joints,
+            )
+        } else {
+            0.0
+        };
+
+        // The final frames a sit/lie goal and contact act on.
+        let tail = match task.goal {
+            Goal::Interact { frames: k, .. } => frames - k.clamp(1, frames)..frames,
+            _ => frames - 1..frames,
+        };
+        let (goal, goal_frame) = match task.goal {
+            Goal::None => (0.0, 0),
+            Goal::Reach { target, speed } => {
+                let start = if hist_frames > 0 {
+                    task.history[(hist_frames - 1) * NUM_JOINTS + joint::PELVIS]
+                } else {
+                    joints[joint::PELVIS]
+                };
+                let g = goal_frame(start.truncate(), target, speed, p.fps, frames, hist_frames);
+                let v = if on(ws.goal) {
+                    terms::goal_xy(
+                        joints,
+                        g * NUM_JOINTS + joint::PELVIS,
+                        target,
+                        w.goal,
+                        &mut s.d_joints,
+                    )
+                } else {
+                    0.0
+                };
+                (v, g)
+            }
+            Goal::Interact { pelvis, facing, .. } => {
+                let v = if on(ws.goal) {
+                    terms::goal_interaction(
+                        joints,
+                        NUM_JOINTS,
+                        tail.clone(),
+                        FacingJoints {
+                            pelvis: joint::PELVIS,
+                            left_hip: joint::LEFT_HIP,
+                            right_hip: joint::RIGHT_HIP,
+                            spine: joint::SPINE3,
+                        },
+                        pelvis,
+                        facing,
+                        p.facing_weight,
+                        w.goal,
+                        &mut s.d_joints,
+                    )
+                } else {
+                    0.0
+                };
+                (v, tail.start)
+            }
+        };
+        laps.lap(|t| &mut t.terms);
+
+        // Feet: each point's trajectory over the clip (SIMD over frames), folded into the
+        // per-frame minima that floor contact and skating read; blocks of points keep the
+        // trajectories in cache.
+        s.feet_grads.clear();
+        let (mut contact, mut skating) = (0.0, 0.0);
+        if floor_contact || skating_on {
+            let nf = self.feet.len();
+            s.minima.reset(frames);
+            let nb = FOOT_BLOCK * frames;
+            for v in [&mut s.px, &mut s.py, &mut s.pz] {
+                refill(v, nb, 0.0);
+            }
+            for start in (0..nf).step_by(FOOT_BLOCK) {
+                let block = start..(start + FOOT_BLOCK).min(nf);
+                for (b, sp) in self.feet.points[block.clone()].iter().enumerate() {
+                    let r = b * frames..(b + 1) * frames;
+                    self.fk.skin_point_frames(
+                        &s.state,
+                        sp,
+                        0..frames,
+                        &mut s.px[r.clone()],
+                        &mut s.py[r.clone()],
+                        &mut s.pz[r],
+                    );
+                }
+                laps.lap(|t| &mut t.fk);
+                for (b, i) in block.enumerate() {
+                    let r = b * frames..(b + 1) * frames;
+                    if floor_contact {
+                        s.minima.fold_height(i as u32, &s.pz[r.clone()], floor);
+                    }
+                    if skating_on {
+                        s.minima
+                            .fold_step(i as u32, &s.px[r.clone()], &s.py[r.clone()], &s.pz[r]);
+                    }
+                }
+                laps.lap(|t| &mut t.terms);
+            }
+            let (fk, st, feet) = (&self.fk, &s.state, &self.feet.points);
+            if floor_contact {
+                let z_of = |i: u32, f: usize| fk.skin_point_at(st, &feet[i as usize], f).z;
+                contact =
+                    s.minima
+                        .floor_contact(z_of, floor, p.eps_cont, w.contact, &mut s.feet_grads);
+            }
+            if skating_on {
+                let step_of = |i: u32, f: usize| {
+                    let sp = &feet[i as usize];
+                    fk.skin_point_at(st, sp, f + 1) - fk.skin_point_at(st, sp, f)
+                };
+                skating = s
+                    .minima
+                    .skating(step_of, p.fps, p.eps_vel, w.skating, &mut s.feet_grads);
+            }
+            laps.lap(|t| &mut t.terms);
+        }
+
+        // Markers: penetration (SDF per marker and frame).
+        let penetration_on = on(ws.penetration);
+        let nm = self.fk.markers.len();
+        let penetration = if penetration_on {
+            refill(&mut s.markers, frames * nm, Vec3::ZERO);
+            self.fk.skin_points_by_point(
+                &s.state,
+                &self.fk.markers,
+                0..frames,
+                &mut s.markers,
+                &mut s.coords,
+            );
+            laps.lap(|t| &mut t.fk);
+            refill(&mut s.d_markers, frames * nm, Vec3::ZERO);
+            refill(&mut s.sdf_d, frames * nm, 0.0);
+            refill(&mut s.sdf_g, frames * nm, Vec3::ZERO);
+            scene.sdf_batch(&s.markers, &mut s.sdf_d, &mut s.sdf_g);
+            terms::penetration(
+                &s.markers,
+                &s.sdf_d,
+                &s.sdf_g,
+                floor,
+                p.pene_margin,
+                w.penetration,
+                &mut s.d_markers,
+            )
+        } else {
+            s.markers.clear();
+            0.0
+        };
+        laps.lap(|t| &mut t.terms);
+
+        // Seat (sit / lie): min |SDF| of the contact set over the final frames.
+        s.seat_grads.clear();
+        if let Some(set) = seat {
+            let ns = set.len();
+            let n = tail.len() * ns;
+            refill(&mut s.seat, n, Vec3::ZERO);
+            self.fk
+                .skin_points_by_point(&s.state, set, tail.clone(), &mut s.seat, &mut s.coords);
+            laps.lap(|t| &mut t.fk);
+            refill(&mut s.seat_sdf_d, n, 0.0);
+            refill(&mut s.seat_sdf_g, n, Vec3::ZERO);
+            scene.sdf_batch(&s.seat, &mut s.seat_sdf_d, &mut s.seat_sdf_g);
+            contact = terms::sdf_contact_sparse(
+                &s.seat_sdf_d,
+                &s.seat_sdf_g,
+                ns,
+                tail.clone(),
+                p.eps_cont,
+                w.contact,
+                &mut s.seat_grads,
+            );
+            laps.lap(|t| &mut t.terms);
+        }
+
+        let total = ws.history as f64 * history
+            + ws.smoothness as f64 * smoothness
+            + ws.goal as f64 * goal
+            + ws.contact as f64 * contact
+            + ws.penetration as f64 * penetration
+            + ws.skating as f64 * skating;
+
+        if let Some(out) = grad_out {
+            s.grad.reset(frames);
+            s.grad.add_joint_grads(&s.d_joints);
+            if penetration_on {
+                self.fk
+                    .accumulate_points(&s.state, &self.fk.markers, &s.d_markers, &mut s.grad);
+            }
+            for g in &s.feet_grads {
+                let sp = &self.feet.points[g.point as usize];
+                s.grad.add_point(g.frame as usize, sp, g.d);
+            }
+            if let Some(set) = seat {
+                for g in &s.seat_grads {
+                    s.grad
+                        .add_point(g.frame as usize, &set.points[g.point as usize], g.d);
+                }
+            }
+            self.fk.backprop(&s.state, &mut s.grad, out);
+            laps.lap(|t| &mut t.vjp);
+        }
+
+        let c = |v: f64| v.min(f32::MAX as f64) as f32;
+        RewardBreakdown {
+            history: c(history),
+            smoothness: c(smoothness),
+            goal: c(goal),
+            contact: c(contact),
+            penetration: c(penetration),
+            skating: c(skating),
+            total: c(total),
+            goal_frame,
+        }
+    }
+
+    /// The dense reference of [`Rewards::evaluate`]: every term evaluated (zero weights
+    /// included), every point set skinned for every frame, every point gradient a dense
+    /// buffer. The tests check [`Rewards::evaluate`] against it; `benches/reward_call.rs`
+    /// times both. Same arguments and results (up to float rounding of the gradient sums;
+    /// in gradient mode the breakdown also holds the zero-weight terms). With `phases`, the
+    /// time of each part is added to it (the seat set's skinning counts as terms here).
+    ///
+    /// # Panics
+    /// If `poses.len()` is not a positive multiple of 69, `grad_out` has another length, or
+    /// `task.history` is not a whole number of 22-joint frames.
+    pub fn evaluate_reference<F: SceneField + ?Sized>(
+        &self,
+        poses: &[f32],
+        task: &RewardTask<'_>,
+        scene: &F,
+        scratch: &mut RewardScratch,
+        grad_out: Option<&mut [f32]>,
+        phases: Option<&mut RewardPhases>,
+    ) -> RewardBreakdown {
+        let mut laps = Laps::new(phases);
         assert!(
             !poses.is_empty() && poses.len() % POSE_DIM == 0,
             "poses must be S x 69 with S >= 1"
@@ -450,11 +840,12 @@ impl Rewards {
         refill(&mut s.markers, frames * nm, Vec3::ZERO);
         self.fk
             .skin_points(&s.state, &self.fk.markers, &mut s.markers);
-        refill(&mut s.feet, frames * nf, Vec3::ZERO);
-        self.fk.skin_points(&s.state, &self.feet, &mut s.feet);
+        refill(&mut s.dense.feet, frames * nf, Vec3::ZERO);
+        self.fk.skin_points(&s.state, &self.feet, &mut s.dense.feet);
+        laps.lap(|t| &mut t.fk);
         refill(&mut s.d_joints, frames * NUM_JOINTS, Vec3::ZERO);
         refill(&mut s.d_markers, frames * nm, Vec3::ZERO);
-        refill(&mut s.d_feet, frames * nf, Vec3::ZERO);
+        refill(&mut s.dense.d_feet, frames * nf, Vec3::ZERO);
         refill(&mut s.sdf_d, frames * nm, 0.0);
         refill(&mut s.sdf_g, frames * nm, Vec3::ZERO);
         scene.sdf_batch(&s.markers, &mut s.sdf_d, &mut s.sdf_g);
@@ -480,7 +871,14 @@ impl Rewards {
             w.penetration,
             &mut s.d_markers,
         );
-        let skating = terms::skating(&s.feet, nf, p.fps, p.eps_vel, w.skating, &mut s.d_feet);
+        let skating = terms::skating(
+            &s.dense.feet,
+            nf,
+            p.fps,
+            p.eps_vel,
+            w.skating,
+            &mut s.dense.d_feet,
+        );
 
         // The final frames a sit/lie goal and contact act on.
         let tail = match task.goal {
@@ -529,38 +927,38 @@ impl Rewards {
         let seat = self.seat_set(task.action);
         let contact = match seat {
             None => terms::floor_contact(
-                &s.feet,
+                &s.dense.feet,
                 nf,
                 0..frames,
                 floor,
                 p.eps_cont,
                 w.contact,
-                &mut s.d_feet,
+                &mut s.dense.d_feet,
             ),
             Some(set) => {
                 let ns = set.len();
-                refill(&mut s.seat, frames * ns, Vec3::ZERO);
-                refill(&mut s.d_seat, frames * ns, Vec3::ZERO);
-                refill(&mut s.seat_sdf_d, frames * ns, 0.0);
-                refill(&mut s.seat_sdf_g, frames * ns, Vec3::ZERO);
+                refill(&mut s.dense.seat, frames * ns, Vec3::ZERO);
+                refill(&mut s.dense.d_seat, frames * ns, Vec3::ZERO);
+                refill(&mut s.dense.seat_sdf_d, frames * ns, 0.0);
+                refill(&mut s.dense.seat_sdf_g, frames * ns, Vec3::ZERO);
                 let r = tail.start * ns..tail.end * ns;
                 for f in tail.clone() {
-                    let out = &mut s.seat[f * ns..(f + 1) * ns];
+                    let out = &mut s.dense.seat[f * ns..(f + 1) * ns];
                     self.fk.skin_frame(&s.state, f, set, out);
                 }
                 scene.sdf_batch(
-                    &s.seat[r.clone()],
-                    &mut s.seat_sdf_d[r.clone()],
-                    &mut s.seat_sdf_g[r],
+                    &s.dense.seat[r.clone()],
+                    &mut s.dense.seat_sdf_d[r.clone()],
+                    &mut s.dense.seat_sdf_g[r],
                 );
                 terms::sdf_contact(
-                    &s.seat_sdf_d,
-                    &s.seat_sdf_g,
+                    &s.dense.seat_sdf_d,
+                    &s.dense.seat_sdf_g,
                     ns,
                     tail.clone(),
                     p.eps_cont,
                     w.contact,
-                    &mut s.d_seat,
+                    &mut s.dense.d_seat,
                 )
             }
         };
@@ -573,18 +971,20 @@ impl Rewards {
             + ws.penetration as f64 * penetration
             + ws.skating as f64 * skating;
 
+        laps.lap(|t| &mut t.terms);
         if let Some(out) = grad_out {
             s.grad.reset(frames);
             s.grad.add_joint_grads(&s.d_joints);
             self.fk
                 .accumulate_points(&s.state, &self.fk.markers, &s.d_markers, &mut s.grad);
             self.fk
-                .accumulate_points(&s.state, &self.feet, &s.d_feet, &mut s.grad);
+                .accumulate_points(&s.state, &self.feet, &s.dense.d_feet, &mut s.grad);
             if let Some(set) = seat {
                 self.fk
-                    .accumulate_points(&s.state, set, &s.d_seat, &mut s.grad);
+                    .accumulate_points(&s.state, set, &s.dense.d_seat, &mut s.grad);
             }
             self.fk.backprop(&s.state, &mut s.grad, out);
+            laps.lap(|t| &mut t.vjp);
         }
 
         let c = |v: f64| v.min(f32::MAX as f64) as f32;

@@ -161,14 +161,7 @@ pub(crate) fn sdf_contact(
     let mut sum = 0.0f64;
     for f in frames {
         let base = f * per_frame;
-        let (mut best, mut arg) = (f32::INFINITY, 0usize);
-        for (i, v) in sd[base..base + per_frame].iter().enumerate() {
-            let h = v.abs();
-            if h < best {
-                best = h;
-                arg = i;
-            }
-        }
+        let (best, arg) = argmin_abs(&sd[base..base + per_frame]);
         if best > eps && best.is_finite() {
             sum += (best - eps) as f64;
             if scale != 0.0 {
@@ -177,6 +170,205 @@ pub(crate) fn sdf_contact(
         }
     }
     sum
+}
+
+/// `(min_i |v_i|, first arg-min)`; `(inf, 0)` when no value is below infinity (NaN never wins).
+#[inline]
+fn argmin_abs(v: &[f32]) -> (f32, usize) {
+    let (mut best, mut arg) = (f32::INFINITY, 0usize);
+    for (i, x) in v.iter().enumerate() {
+        let h = x.abs();
+        if h < best {
+            best = h;
+            arg = i;
+        }
+    }
+    (best, arg)
+}
+
+/// One point's gradient at one frame: what the sparse terms send back (the minima put their
+/// subgradient on one point per frame, so a dense per-point buffer would be almost all zero).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct PointGrad {
+    /// Frame of the clip.
+    pub frame: u32,
+    /// Point index in its set.
+    pub point: u32,
+    /// d(loss)/d(point position), weighted.
+    pub d: Vec3,
+}
+
+/// [`sdf_contact`] with the gradient as sparse [`PointGrad`]s: `sd`, `sg` hold only the
+/// frames `frames` (`frames.len() * per_frame` values, from `frames.start`).
+pub(crate) fn sdf_contact_sparse(
+    sd: &[f32],
+    sg: &[Vec3],
+    per_frame: usize,
+    frames: core::ops::Range<usize>,
+    eps: f32,
+    scale: f32,
+    out: &mut Vec<PointGrad>,
+) -> f64 {
+    if per_frame == 0 {
+        return 0.0;
+    }
+    let mut sum = 0.0f64;
+    for (l, f) in frames.enumerate() {
+        let base = l * per_frame;
+        let (best, arg) = argmin_abs(&sd[base..base + per_frame]);
+        if best > eps && best.is_finite() {
+            sum += (best - eps) as f64;
+            if scale != 0.0 {
+                out.push(PointGrad {
+                    frame: f as u32,
+                    point: arg as u32,
+                    d: scale * sign0(sd[base + arg]) * sg[base + arg],
+                });
+            }
+        }
+    }
+    sum
+}
+
+/// Per-frame running minima over the points of a contact set, folded one point at a time
+/// from its trajectory (SIMD over frames). Visiting the points in set order with a strict
+/// `<` keeps the first minimal point, exactly as [`floor_contact`] and [`skating`] pick it;
+/// the arg-min stays 0 where nothing is below infinity, as there.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct FrameMinima {
+    /// Per frame: `min_i |z - floor|` and its arg-min.
+    h: Vec<f32>,
+    h_arg: Vec<u32>,
+    /// Per frame pair `(f, f + 1)`: `min_i |x[f+1] - x[f]|^2` and its arg-min.
+    s2: Vec<f32>,
+    s_arg: Vec<u32>,
+}
+
+impl FrameMinima {
+    /// Minima with room for `frames` frames.
+    pub fn with_capacity(frames: usize) -> Self {
+        Self {
+            h: Vec::with_capacity(frames),
+            h_arg: Vec::with_capacity(frames),
+            s2: Vec::with_capacity(frames),
+            s_arg: Vec::with_capacity(frames),
+        }
+    }
+
+    /// Empties the minima for a clip of `frames` frames.
+    pub fn reset(&mut self, frames: usize) {
+        let steps = frames.saturating_sub(1);
+        for (v, n) in [(&mut self.h, frames), (&mut self.s2, steps)] {
+            v.clear();
+            v.resize(n, f32::INFINITY);
+        }
+        for (v, n) in [(&mut self.h_arg, frames), (&mut self.s_arg, steps)] {
+            v.clear();
+            v.resize(n, 0);
+        }
+    }
+
+    /// Addresses of the buffers (tests check that nothing reallocates).
+    #[cfg(test)]
+    pub fn buffer_ptrs(&self) -> [usize; 4] {
+        [
+            self.h.as_ptr() as usize,
+            self.h_arg.as_ptr() as usize,
+            self.s2.as_ptr() as usize,
+            self.s_arg.as_ptr() as usize,
+        ]
+    }
+
+    /// Folds point `point`'s heights `z` (one per frame) into the floor-contact minima.
+    #[inline]
+    pub fn fold_height(&mut self, point: u32, z: &[f32], floor: f32) {
+        let n = self.h.len();
+        let z = &z[..n];
+        let (h, arg) = (&mut self.h[..n], &mut self.h_arg[..n]);
+        for f in 0..n {
+            let a = (z[f] - floor).abs();
+            let t = a < h[f];
+            h[f] = if t { a } else { h[f] };
+            arg[f] = if t { point } else { arg[f] };
+        }
+    }
+
+    /// Folds point `point`'s trajectory (one position per frame) into the skating minima.
+    #[inline]
+    pub fn fold_step(&mut self, point: u32, x: &[f32], y: &[f32], z: &[f32]) {
+        let n = self.s2.len();
+        let (x, y, z) = (&x[..n + 1], &y[..n + 1], &z[..n + 1]);
+        let (s2, arg) = (&mut self.s2[..n], &mut self.s_arg[..n]);
+        for f in 0..n {
+            let (dx, dy, dz) = (x[f + 1] - x[f], y[f + 1] - y[f], z[f + 1] - z[f]);
+            let d2 = dx * dx + dy * dy + dz * dz;
+            let t = d2 < s2[f];
+            s2[f] = if t { d2 } else { s2[f] };
+            arg[f] = if t { point } else { arg[f] };
+        }
+    }
+
+    /// [`floor_contact`] over all frames from the folded minima, the gradient as sparse
+    /// [`PointGrad`]s; `z_of(point, frame)` gives a point's height (recomputed for the
+    /// arg-min only).
+    pub fn floor_contact(
+        &self,
+        z_of: impl Fn(u32, usize) -> f32,
+        floor: f32,
+        eps: f32,
+        scale: f32,
+        out: &mut Vec<PointGrad>,
+    ) -> f64 {
+        let mut sum = 0.0f64;
+        for (f, &best) in self.h.iter().enumerate() {
+            if best > eps && best.is_finite() {
+                sum += (best - eps) as f64;
+                if scale != 0.0 {
+                    let point = self.h_arg[f];
+                    out.push(PointGrad {
+                        frame: f as u32,
+                        point,
+                        d: Vec3::new(0.0, 0.0, scale * sign0(z_of(point, f) - floor)),
+                    });
+                }
+            }
+        }
+        sum
+    }
+
+    /// [`skating`] from the folded minima, the gradient as sparse [`PointGrad`]s;
+    /// `step_of(point, f)` gives a point's `x[f+1] - x[f]` (recomputed for the arg-min only).
+    pub fn skating(
+        &self,
+        step_of: impl Fn(u32, usize) -> Vec3,
+        fps: f32,
+        eps: f32,
+        scale: f32,
+        out: &mut Vec<PointGrad>,
+    ) -> f64 {
+        let mut sum = 0.0f64;
+        for (f, &point) in self.s_arg.iter().enumerate() {
+            let v = step_of(point, f) * fps;
+            let speed = v.length();
+            if speed > eps && speed.is_finite() {
+                sum += (speed - eps) as f64;
+                if scale != 0.0 {
+                    let g = scale * fps * safe_dir3(v);
+                    out.push(PointGrad {
+                        frame: f as u32 + 1,
+                        point,
+                        d: g,
+                    });
+                    out.push(PointGrad {
+                        frame: f as u32,
+                        point,
+                        d: -g,
+                    });
+                }
+            }
+        }
+        sum
+    }
 }
 
 /// Non-penetration: `sum_{f,i} ReLU(-e[f,i] - margin)` with `e = min(sdf, z - floor)` (the
@@ -326,4 +518,92 @@ pub(crate) fn goal_interaction(
         }
     }
     sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Trajectories with ties (repeated points), a NaN point and an overflowing one.
+    fn trajectories(frames: usize, points: usize) -> Vec<Vec3> {
+        let mut x = vec![Vec3::ZERO; frames * points];
+        for f in 0..frames {
+            for i in 0..points {
+                let t = f as f32 * 0.1;
+                let j = (i % 5) as f32;
+                x[f * points + i] = Vec3::new(
+                    (t * (1.0 + j)).sin() * 0.1,
+                    t * 0.5 * j,
+                    0.02 * j - 0.01 + 0.005 * (t * 3.0 + j).cos(),
+                );
+            }
+            x[f * points + 3] = Vec3::NAN;
+            if f % 4 == 2 {
+                x[f * points + 6] = Vec3::splat(3e38);
+            }
+        }
+        x
+    }
+
+    #[test]
+    fn folded_minima_give_the_dense_contact_and_skating_losses_and_gradients() {
+        let (frames, points) = (9, 12);
+        let x = trajectories(frames, points);
+        let (mut fc_seen, mut sk_seen) = (false, false);
+        for (floor, eps_c, eps_v) in [(0.0, 0.01, 0.5), (0.03, 0.0, 0.0), (-0.2, 0.001, 0.05)] {
+            let mut m = FrameMinima::with_capacity(frames);
+            m.reset(frames);
+            for i in 0..points {
+                let c =
+                    |k: usize| -> Vec<f32> { (0..frames).map(|f| x[f * points + i][k]).collect() };
+                let (px, py, pz) = (c(0), c(1), c(2));
+                m.fold_height(i as u32, &pz, floor);
+                m.fold_step(i as u32, &px, &py, &pz);
+            }
+            let pos = |i: u32, f: usize| x[f * points + i as usize];
+            let mut sparse = Vec::new();
+            let fc = m.floor_contact(|i, f| pos(i, f).z, floor, eps_c, 0.7, &mut sparse);
+            let sk = m.skating(
+                |i, f| pos(i, f + 1) - pos(i, f),
+                40.0,
+                eps_v,
+                0.3,
+                &mut sparse,
+            );
+            let mut dense = vec![Vec3::ZERO; x.len()];
+            let fc_d = floor_contact(&x, points, 0..frames, floor, eps_c, 0.7, &mut dense);
+            let sk_d = skating(&x, points, 40.0, eps_v, 0.3, &mut dense);
+            assert_eq!((fc, sk), (fc_d, sk_d));
+            fc_seen |= fc > 0.0;
+            sk_seen |= sk > 0.0;
+            let mut from_sparse = vec![Vec3::ZERO; x.len()];
+            for g in &sparse {
+                from_sparse[g.frame as usize * points + g.point as usize] += g.d;
+            }
+            assert_eq!(from_sparse, dense);
+        }
+        assert!(fc_seen && sk_seen, "a term was never active");
+    }
+
+    #[test]
+    fn sparse_seat_contact_matches_the_dense_one_on_its_frames() {
+        let (frames, points) = (7, 5);
+        let sd: Vec<f32> = (0..frames * points)
+            .map(|k| ((k * 37) % 11) as f32 * 0.01 - 0.03)
+            .collect();
+        let sg: Vec<Vec3> = (0..frames * points)
+            .map(|k| Vec3::new(k as f32, 1.0, -2.0))
+            .collect();
+        let mut dense = vec![Vec3::ZERO; sd.len()];
+        let want = sdf_contact(&sd, &sg, points, 3..7, 0.0, 2.0, &mut dense);
+        let mut sparse = Vec::new();
+        let r = 3 * points..7 * points;
+        let got = sdf_contact_sparse(&sd[r.clone()], &sg[r], points, 3..7, 0.0, 2.0, &mut sparse);
+        assert_eq!(got, want);
+        let mut from_sparse = vec![Vec3::ZERO; sd.len()];
+        for g in &sparse {
+            from_sparse[g.frame as usize * points + g.point as usize] += g.d;
+        }
+        assert_eq!(from_sparse, dense);
+    }
 }

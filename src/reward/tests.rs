@@ -536,11 +536,9 @@ fn rest_pose_on_the_floor_has_no_penetration_contact_or_skating_loss() {
         assert!(g.iter().all(|v| v.abs() < 1e-4));
     }
     // The lowest foot vertex is within eps_cont of the (raised) floor.
-    let lowest = s
-        .feet
-        .iter()
-        .map(|p| p.z - 0.5)
-        .fold(f32::INFINITY, f32::min);
+    let mut feet = vec![Vec3::ZERO; 20 * r.feet().len()];
+    r.fk().skin_points(&s.state, r.feet(), &mut feet);
+    let lowest = feet.iter().map(|p| p.z - 0.5).fold(f32::INFINITY, f32::min);
     assert!(lowest.abs() <= 0.01, "lowest foot vertex at {lowest}");
 }
 
@@ -758,14 +756,23 @@ fn evaluation_does_not_reallocate_once_sized() {
             s.d_joints.as_ptr() as usize,
             s.markers.as_ptr() as usize,
             s.d_markers.as_ptr() as usize,
-            s.feet.as_ptr() as usize,
-            s.d_feet.as_ptr() as usize,
             s.seat.as_ptr() as usize,
-            s.d_seat.as_ptr() as usize,
             s.sdf_d.as_ptr() as usize,
             s.sdf_g.as_ptr() as usize,
             s.seat_sdf_d.as_ptr() as usize,
             s.seat_sdf_g.as_ptr() as usize,
+            s.px.as_ptr() as usize,
+            s.py.as_ptr() as usize,
+            s.pz.as_ptr() as usize,
+            s.coords[0].as_ptr() as usize,
+            s.coords[1].as_ptr() as usize,
+            s.coords[2].as_ptr() as usize,
+            s.feet_grads.as_ptr() as usize,
+            s.seat_grads.as_ptr() as usize,
+            s.minima.buffer_ptrs()[0],
+            s.minima.buffer_ptrs()[1],
+            s.minima.buffer_ptrs()[2],
+            s.minima.buffer_ptrs()[3],
             s.state.joints().as_ptr() as usize,
         ]
     };
@@ -774,11 +781,20 @@ fn evaluation_does_not_reallocate_once_sized() {
         let t = RewardTask { action, ..task };
         r.evaluate(&poses, &t, &scene, &mut s, Some(&mut g));
     }
-    // The FK state is sized on the first forward pass; everything else up front.
-    assert_eq!(before[..11], ptrs(&s)[..11]);
-    let after_first = ptrs(&s);
-    r.evaluate(&poses, &task, &scene, &mut s, Some(&mut g));
-    assert_eq!(after_first, ptrs(&s));
+    // Everything, the FK state included, is sized up front.
+    assert_eq!(before, ptrs(&s));
+    let mut value_and_profile = RewardPhases::default();
+    r.evaluate(&poses, &task, &scene, &mut s, None);
+    r.evaluate_profiled(
+        &poses,
+        &task,
+        &scene,
+        &mut s,
+        Some(&mut g),
+        &mut value_and_profile,
+    );
+    assert_eq!(before, ptrs(&s));
+    assert_eq!(value_and_profile.calls, 1);
 }
 
 #[test]
@@ -839,4 +855,177 @@ fn penetration_through_the_scene_box_room_wall_matches_finite_differences_and_de
         r.evaluate(&mid, &task, &room, &mut s, None).penetration,
         0.0
     );
+}
+
+/// Scenes and tasks for the fast-vs-reference checks: every action on a floor, in a sphere
+/// and inside a box (penetration active), paper weights and all-ones weights.
+fn reference_cases() -> Vec<(RewardWeights, Vec<f32>, Action, Goal)> {
+    let mut rng = Rng(77);
+    let mut out = Vec::new();
+    let ones = RewardWeights {
+        history: 1.0,
+        smoothness: 1.0,
+        goal: 1.0,
+        contact: 1.0,
+        penetration: 1.0,
+        skating: 1.0,
+    };
+    for (k, action) in Action::ALL.into_iter().enumerate() {
+        for weights in [RewardWeights::for_action(action), ones] {
+            let frames = [12, 31, 8][k];
+            let poses = clip(&mut rng, frames, 0.4, true, |f| {
+                Vec3::new(0.1, 1.2 * f as f32 / FPS, -0.04)
+            });
+            let goal = match action {
+                Action::Locomotion => Goal::Reach {
+                    target: Vec2::new(0.5, 1.0),
+                    speed: 1.0,
+                },
+                _ => Goal::Interact {
+                    pelvis: Vec3::new(0.0, 0.3, 0.5),
+                    facing: Some(Vec3::NEG_Y),
+                    frames: 5,
+                },
+            };
+            out.push((weights, poses, action, goal));
+        }
+    }
+    out
+}
+
+#[test]
+fn evaluate_matches_the_dense_reference_values_bit_for_bit_and_gradients_closely() {
+    let (_, hist) = history_case();
+    let sphere = Sphere {
+        c: Vec3::new(0.0, 0.2, 0.9),
+        r: 0.35,
+    };
+    let wall = BoxField {
+        c: Vec3::new(0.0, 0.0, 1.0),
+        half: Vec3::new(2.0, 0.15, 2.0),
+    };
+    for (weights, poses, action, goal) in reference_cases() {
+        let r = rewards(weights);
+        let task = RewardTask {
+            action,
+            history: &hist,
+            goal,
+        };
+        let frames = poses.len() / POSE_DIM;
+        let mut s = RewardScratch::new(&r, frames);
+        let label = format!("{action:?} {weights:?}");
+        let scenes: [&dyn SceneField; 3] = [&Floor(0.0), &sphere, &wall];
+        for (k, scene) in scenes.into_iter().enumerate() {
+            // Values: the same positions, minima and sums, so the same bits.
+            let fast = r.evaluate(&poses, &task, scene, &mut s, None);
+            let dense = r.evaluate_reference(&poses, &task, scene, &mut s, None, None);
+            assert_eq!(fast, dense, "{label}, scene {k}: values");
+            // Gradients: the same subgradients summed in another order.
+            let mut gf = vec![0.0f32; poses.len()];
+            let mut gd = vec![1.0f32; poses.len()];
+            let bf = r.evaluate(&poses, &task, scene, &mut s, Some(&mut gf));
+            let bd = r.evaluate_reference(&poses, &task, scene, &mut s, Some(&mut gd), None);
+            assert!(
+                (bf.total - bd.total).abs() <= 1e-6 * bd.total.abs(),
+                "{label}, scene {k}: total {} vs {}",
+                bf.total,
+                bd.total
+            );
+            let scale = gd.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(scale > 0.0, "{label}, scene {k}: zero gradient");
+            for (i, (a, b)) in gf.iter().zip(&gd).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-5 * scale,
+                    "{label}, scene {k}, dim {i}: {a} vs {b}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn zero_weight_terms_cost_nothing_with_a_gradient_and_leave_it_unchanged() {
+    let mut rng = Rng(78);
+    let poses = clip(&mut rng, 10, 0.3, true, |f| {
+        Vec3::new(0.0, 1.5 * f as f32 / FPS, -0.05)
+    });
+    let inside = Sphere {
+        c: Vec3::new(0.0, 0.1, 0.9),
+        r: 0.4,
+    };
+    // Locomotion: penetration weight 0, so no markers are skinned and no SDF is read.
+    let r = rewards(RewardWeights::for_action(Action::Locomotion));
+    let task = RewardTask {
+        action: Action::Locomotion,
+        history: &[],
+        goal: Goal::None,
+    };
+    let mut s = RewardScratch::new(&r, 10);
+    let mut g = vec![0.0f32; poses.len()];
+    let full = r.evaluate(&poses, &task, &inside, &mut s, None);
+    assert!(
+        full.penetration > 0.0 && s.markers().len() == 10 * 67,
+        "{full:?}"
+    );
+    let b = r.evaluate(&poses, &task, &inside, &mut s, Some(&mut g));
+    assert!(s.markers().is_empty());
+    assert_eq!((b.penetration, b.smoothness), (0.0, 0.0));
+    assert!((b.total - full.total).abs() <= 1e-6 * full.total);
+    let mut gd = vec![0.0f32; poses.len()];
+    r.evaluate_reference(&poses, &task, &inside, &mut s, Some(&mut gd), None);
+    let scale = gd.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    assert!(
+        g.iter()
+            .zip(&gd)
+            .all(|(a, b)| (a - b).abs() <= 1e-5 * scale)
+    );
+    // Lie: skating weight 0 and the contact on the back set, so no foot point is skinned.
+    let r = rewards(RewardWeights::for_action(Action::Lie));
+    let lie = RewardTask {
+        action: Action::Lie,
+        history: &[],
+        goal: Goal::Interact {
+            pelvis: Vec3::new(0.0, 0.0, 0.3),
+            facing: Some(Vec3::Z),
+            frames: 4,
+        },
+    };
+    let full = r.evaluate(&poses, &lie, &inside, &mut s, None);
+    assert!(full.skating > 0.0, "{full:?}");
+    s.px.clear();
+    let b = r.evaluate(&poses, &lie, &inside, &mut s, Some(&mut g));
+    assert!(s.px.is_empty(), "foot trajectories were computed");
+    assert_eq!(b.skating, 0.0);
+    assert!(b.contact == full.contact && b.penetration == full.penetration);
+}
+
+#[test]
+fn profiled_evaluation_gives_the_same_result_and_times_every_part() {
+    let mut rng = Rng(79);
+    let poses = clip(&mut rng, 16, 0.3, true, |f| {
+        Vec3::new(0.0, 1.5 * f as f32 / FPS, 0.0)
+    });
+    let r = rewards(RewardWeights::for_action(Action::Sit));
+    let task = RewardTask {
+        action: Action::Sit,
+        history: &[],
+        goal: Goal::Interact {
+            pelvis: Vec3::new(0.0, 0.3, 0.5),
+            facing: None,
+            frames: 4,
+        },
+    };
+    let scene = Sphere {
+        c: Vec3::new(0.0, 0.2, 0.9),
+        r: 0.3,
+    };
+    let mut s = RewardScratch::new(&r, 16);
+    let (mut g0, mut g1) = (vec![0.0f32; poses.len()], vec![0.0f32; poses.len()]);
+    let a = r.evaluate(&poses, &task, &scene, &mut s, Some(&mut g0));
+    let mut ph = RewardPhases::default();
+    let b = r.evaluate_profiled(&poses, &task, &scene, &mut s, Some(&mut g1), &mut ph);
+    assert_eq!(a, b);
+    assert_eq!(g0, g1);
+    assert_eq!(ph.calls, 1);
+    assert!(ph.fk > Duration::ZERO && ph.terms > Duration::ZERO && ph.vjp > Duration::ZERO);
 }

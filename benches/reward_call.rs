@@ -1,0 +1,251 @@
+//! One reward call per action, before and after: `Rewards::evaluate_reference` (the dense
+//! path: every point set skinned for every frame, every term, dense point gradients) against
+//! `Rewards::evaluate` (only what the nonzero-weight terms read, foot minima folded over
+//! trajectories SIMD over frames, sparse point gradients), both with the gradient, on the
+//! same 160-frame clip and room as `benches/reward.rs`.
+//!
+//! Prints, per action, the median ms per call of each path (rounds interleave the two, so
+//! both see the same load) and the split into FK forward (joints and skinned points), terms
+//! (losses, minima, SDF queries) and VJP (point gradients to joints, backprop to poses), from
+//! `evaluate_profiled` / the reference's phases. Guards the per-guidance-iteration reward
+//! cost: a guided chunk makes 16 such calls (K = 2 iterations x 8 steps).
+//! Run: `cargo bench -p dip --bench reward_call` (`DIP_BENCH_ROUNDS` rounds of 20 calls each).
+use dip::body::BodyModel;
+use dip::body::fk::POSE_DIM;
+use dip::reward::field::SceneField;
+use dip::reward::{Action, Goal, RewardPhases, RewardScratch, RewardTask, Rewards};
+use glam::{Vec2, Vec3};
+use std::hint::black_box;
+use std::time::Instant;
+
+const FRAMES: usize = 160;
+const PER_ROUND: usize = 20;
+
+/// A 6 x 5 m room with a box sofa: SDF = min(distance to the walls, distance to the box).
+struct Room {
+    sofa_c: Vec3,
+    sofa_half: Vec3,
+}
+
+impl SceneField for Room {
+    fn sdf(&self, p: Vec3) -> f32 {
+        self.sdf_grad(p).0
+    }
+    fn sdf_grad(&self, p: Vec3) -> (f32, Vec3) {
+        let walls = [
+            (3.0 - p.x, Vec3::NEG_X),
+            (p.x + 3.0, Vec3::X),
+            (2.5 - p.y, Vec3::NEG_Y),
+            (p.y + 2.5, Vec3::Y),
+        ];
+        let mut best = walls[0];
+        for w in &walls[1..] {
+            if w.0 < best.0 {
+                best = *w;
+            }
+        }
+        let rel = p - self.sofa_c;
+        let q = rel.abs() - self.sofa_half;
+        let s = rel.signum();
+        let sofa = if q.max_element() > 0.0 {
+            let o = q.max(Vec3::ZERO);
+            let l = o.length();
+            (l, if l > 0.0 { o / l * s } else { Vec3::ZERO })
+        } else {
+            let m = q.max_element();
+            let g = if q.x == m {
+                Vec3::X * s.x
+            } else if q.y == m {
+                Vec3::Y * s.y
+            } else {
+                Vec3::Z * s.z
+            };
+            (m, g)
+        };
+        if sofa.0 < best.0 { sofa } else { best }
+    }
+    fn floor_height(&self) -> f32 {
+        0.0
+    }
+}
+
+fn clip() -> Vec<f32> {
+    // The clip of benches/reward.rs: every rotation a sinusoid, walking +y.
+    (0..FRAMES * POSE_DIM)
+        .map(|i| {
+            let (f, d) = ((i / POSE_DIM) as f32, i % POSE_DIM);
+            match d {
+                66 => 0.0,
+                67 => f / 40.0,
+                68 => 0.02 * (0.3 * f).sin(),
+                _ => 0.3 * (0.05 * f + 0.7 * d as f32).sin(),
+            }
+        })
+        .collect()
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
+}
+
+fn ms(p: &RewardPhases) -> [f64; 3] {
+    let n = p.calls.max(1) as f64;
+    [p.fk, p.terms, p.vjp].map(|d| d.as_secs_f64() * 1e3 / n)
+}
+
+fn main() {
+    let rounds: usize = std::env::var("DIP_BENCH_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(25);
+    // For profiling the new path alone (the table's "before" column is then empty).
+    let fast_only = std::env::var_os("DIP_BENCH_FAST_ONLY").is_some();
+    println!("load average at start: {}", loadavg());
+    let body = BodyModel::embedded();
+    let poses = clip();
+    let room = Room {
+        sofa_c: Vec3::new(0.0, 2.0, 0.22),
+        sofa_half: Vec3::new(1.0, 0.4, 0.22),
+    };
+    let history: Vec<Vec3> = {
+        let r = Rewards::for_action(body, Action::Locomotion).expect("body sets");
+        let mut s = RewardScratch::new(&r, 10);
+        let t = RewardTask {
+            action: Action::Locomotion,
+            history: &[],
+            goal: Goal::None,
+        };
+        r.evaluate(&poses[..10 * POSE_DIM], &t, &room, &mut s, None);
+        s.joints().to_vec()
+    };
+    let mut grad = vec![0.0f32; poses.len()];
+    let mut grad_ref = vec![0.0f32; poses.len()];
+    println!(
+        "{:<11} {:>9} {:>9} {:>7} | {:>22} | {:>22} | {:>9}",
+        "action",
+        "before ms",
+        "after ms",
+        "speedup",
+        "before fk/terms/vjp",
+        "after fk/terms/vjp",
+        "max |dg|"
+    );
+    for (action, goal) in [
+        (
+            Action::Locomotion,
+            Goal::Reach {
+                target: Vec2::new(0.5, 3.0),
+                speed: 1.0,
+            },
+        ),
+        (
+            Action::Sit,
+            Goal::Interact {
+                pelvis: Vec3::new(0.0, 2.0, 0.5),
+                facing: Some(Vec3::NEG_Y),
+                frames: 20,
+            },
+        ),
+        (
+            Action::Lie,
+            Goal::Interact {
+                pelvis: Vec3::new(0.0, 2.0, 0.55),
+                facing: Some(Vec3::Z),
+                frames: 20,
+            },
+        ),
+    ] {
+        let rewards = Rewards::for_action(body, action).expect("body sets");
+        let mut scratch = RewardScratch::new(&rewards, FRAMES);
+        let task = RewardTask {
+            action,
+            history: &history,
+            goal,
+        };
+        let (mut before, mut after) = (Vec::new(), Vec::new());
+        for _ in 0..rounds {
+            for _ in 0..PER_ROUND * !fast_only as usize {
+                let t = Instant::now();
+                black_box(rewards.evaluate_reference(
+                    black_box(&poses),
+                    &task,
+                    &room,
+                    &mut scratch,
+                    Some(&mut grad_ref),
+                    None,
+                ));
+                before.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            for _ in 0..PER_ROUND {
+                let t = Instant::now();
+                black_box(rewards.evaluate(
+                    black_box(&poses),
+                    &task,
+                    &room,
+                    &mut scratch,
+                    Some(&mut grad),
+                ));
+                after.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        let (mut pb, mut pa) = (RewardPhases::default(), RewardPhases::default());
+        for _ in 0..rounds * PER_ROUND / 4 {
+            rewards.evaluate_reference(
+                &poses,
+                &task,
+                &room,
+                &mut scratch,
+                Some(&mut grad_ref),
+                Some(&mut pb),
+            );
+            rewards.evaluate_profiled(&poses, &task, &room, &mut scratch, Some(&mut grad), &mut pa);
+        }
+        let dg = grad
+            .iter()
+            .zip(&grad_ref)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        let (b, a) = (median(&mut before), median(&mut after));
+        let f = |p: [f64; 3]| format!("{:.3}/{:.3}/{:.3}", p[0], p[1], p[2]);
+        println!(
+            "{:<11} {:>9.3} {:>9.3} {:>6.2}x | {:>22} | {:>22} | {:>9.2e}",
+            format!("{action:?}"),
+            b,
+            a,
+            b / a,
+            f(ms(&pb)),
+            f(ms(&pa)),
+            dg
+        );
+    }
+    // The joint chain alone (every action pays it): FK forward, and reset + backprop.
+    let r = Rewards::for_action(body, Action::Lie).expect("body sets");
+    let fk = r.fk();
+    let mut st = dip::body::fk::FkState::with_capacity(FRAMES);
+    let mut g = dip::body::fk::FkGrad::with_capacity(FRAMES);
+    let dj = vec![Vec3::splat(0.1); FRAMES * dip::body::NUM_JOINTS];
+    let (mut tf, mut tb) = (Vec::new(), Vec::new());
+    for _ in 0..rounds * PER_ROUND {
+        let t = Instant::now();
+        fk.forward(black_box(&poses), &mut st);
+        tf.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        g.reset(FRAMES);
+        g.add_joint_grads(&dj);
+        fk.backprop(&st, &mut g, &mut grad);
+        tb.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    println!(
+        "joint chain alone: forward {:.3} ms, reset + backprop {:.3} ms",
+        median(&mut tf),
+        median(&mut tb)
+    );
+    println!("load average at end: {}", loadavg());
+}
