@@ -89,6 +89,14 @@ fn median(v: &mut [f64]) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
+/// Writes every cache line of `junk` (evicts the reward's buffers from L1/L2).
+fn evict(junk: &mut [u8]) {
+    for (i, b) in junk.iter_mut().step_by(64).enumerate() {
+        *b = b.wrapping_add(i as u8);
+    }
+    black_box(&junk);
+}
+
 fn loadavg() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
@@ -107,6 +115,7 @@ fn main() {
         .unwrap_or(25);
     // For profiling the new path alone (the table's "before" column is then empty).
     let fast_only = std::env::var_os("DIP_BENCH_FAST_ONLY").is_some();
+    let ref_only = std::env::var_os("DIP_BENCH_REF_ONLY").is_some();
     println!("load average at start: {}", loadavg());
     let body = BodyModel::embedded();
     let poses = clip();
@@ -127,12 +136,17 @@ fn main() {
     };
     let mut grad = vec![0.0f32; poses.len()];
     let mut grad_ref = vec![0.0f32; poses.len()];
+    let mut junk = vec![0u8; 16 << 20];
+    println!("median ms per call (warm: back to back; cold: 16 MiB written between calls)");
     println!(
-        "{:<11} {:>9} {:>9} {:>7} | {:>22} | {:>22} | {:>9}",
+        "{:<11} {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} | {:>19} | {:>19} | {:>8}",
         "action",
-        "before ms",
-        "after ms",
-        "speedup",
+        "before",
+        "after",
+        "warm",
+        "before",
+        "after",
+        "cold",
         "before fk/terms/vjp",
         "after fk/terms/vjp",
         "max |dg|"
@@ -164,35 +178,47 @@ fn main() {
     ] {
         let rewards = Rewards::for_action(body, action).expect("body sets");
         let mut scratch = RewardScratch::new(&rewards, FRAMES);
+        let mut scratch_ref = RewardScratch::new(&rewards, FRAMES);
         let task = RewardTask {
             action,
             history: &history,
             goal,
         };
-        let (mut before, mut after) = (Vec::new(), Vec::new());
+        // [warm, cold] x [before, after]: warm = back-to-back calls; cold = 16 MiB written
+        // between calls (untimed), as the network's weights and activations do in a chunk.
+        let mut t: [[Vec<f64>; 2]; 2] = Default::default();
         for _ in 0..rounds {
-            for _ in 0..PER_ROUND * !fast_only as usize {
-                let t = Instant::now();
-                black_box(rewards.evaluate_reference(
-                    black_box(&poses),
-                    &task,
-                    &room,
-                    &mut scratch,
-                    Some(&mut grad_ref),
-                    None,
-                ));
-                before.push(t.elapsed().as_secs_f64() * 1e3);
-            }
-            for _ in 0..PER_ROUND {
-                let t = Instant::now();
-                black_box(rewards.evaluate(
-                    black_box(&poses),
-                    &task,
-                    &room,
-                    &mut scratch,
-                    Some(&mut grad),
-                ));
-                after.push(t.elapsed().as_secs_f64() * 1e3);
+            for cold in [false, true] {
+                for fast in [false, true] {
+                    if (fast && ref_only) || (!fast && fast_only) {
+                        continue;
+                    }
+                    for _ in 0..PER_ROUND {
+                        if cold {
+                            evict(&mut junk);
+                        }
+                        let t0 = Instant::now();
+                        if fast {
+                            black_box(rewards.evaluate(
+                                black_box(&poses),
+                                &task,
+                                &room,
+                                &mut scratch,
+                                Some(&mut grad),
+                            ));
+                        } else {
+                            black_box(rewards.evaluate_reference(
+                                black_box(&poses),
+                                &task,
+                                &room,
+                                &mut scratch_ref,
+                                Some(&mut grad_ref),
+                                None,
+                            ));
+                        }
+                        t[cold as usize][fast as usize].push(t0.elapsed().as_secs_f64() * 1e3);
+                    }
+                }
             }
         }
         let (mut pb, mut pa) = (RewardPhases::default(), RewardPhases::default());
@@ -212,14 +238,17 @@ fn main() {
             .zip(&grad_ref)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0f32, f32::max);
-        let (b, a) = (median(&mut before), median(&mut after));
+        let [[wb, wa], [cb, ca]] = t.map(|v| v.map(|mut x| median(&mut x)));
         let f = |p: [f64; 3]| format!("{:.3}/{:.3}/{:.3}", p[0], p[1], p[2]);
         println!(
-            "{:<11} {:>9.3} {:>9.3} {:>6.2}x | {:>22} | {:>22} | {:>9.2e}",
+            "{:<11} {:>6.3} {:>6.3} {:>5.2}x | {:>6.3} {:>6.3} {:>5.2}x | {:>19} | {:>19} | {:>8.1e}",
             format!("{action:?}"),
-            b,
-            a,
-            b / a,
+            wb,
+            wa,
+            wb / wa,
+            cb,
+            ca,
+            cb / ca,
             f(ms(&pb)),
             f(ms(&pa)),
             dg

@@ -15,6 +15,13 @@
 //! ([`FkGrad`]), then [`ForwardKinematics::backprop`] walks the tree from the leaves to the root
 //! and differentiates Rodrigues' formula analytically. Nothing allocates once the state and
 //! gradient buffers have the capacity for the clip.
+//!
+//! For speed: the forward pass also keeps the transforms frame-minor, so
+//! [`ForwardKinematics::skin_point_frames`] skins one point over many frames with SIMD across
+//! frames (same products and sums as the per-frame [`ForwardKinematics::skin_frame`], so the
+//! same bits); it keeps the Rodrigues coefficients for the VJP; Rodrigues' formula is written
+//! as `(1 - B |a|^2) I + A [a]x + B a a^T` and its VJP in closed form (no 3x3 products), and
+//! sparse point gradients go in one at a time with [`FkGrad::add_point`].
 
 use glam::{Mat3, Mat3A, Vec3, Vec3A};
 
@@ -344,10 +351,8 @@ impl ForwardKinematics {
             x.len() == len && y.len() == len && z.len() == len,
             "output length"
         );
-        x.fill(0.0);
-        y.fill(0.0);
-        z.fill(0.0);
         let n = state.frames;
+        let mut first = true;
         for k in 0..MAX_INFLUENCES {
             let w = point.weights[k];
             if w == 0.0 {
@@ -361,14 +366,35 @@ impl ForwardKinematics {
             };
             let (g0, g1, g2, g3, g4, g5) = (col(0), col(1), col(2), col(3), col(4), col(5));
             let (g6, g7, g8, p0, p1, p2) = (col(6), col(7), col(8), col(9), col(10), col(11));
-            for f in 0..len {
-                let vx = g0[f] * o.x + g3[f] * o.y + g6[f] * o.z + p0[f];
-                let vy = g1[f] * o.x + g4[f] * o.y + g7[f] * o.z + p1[f];
-                let vz = g2[f] * o.x + g5[f] * o.y + g8[f] * o.z + p2[f];
-                x[f] += w * vx;
-                y[f] += w * vy;
-                z[f] += w * vz;
+            // The first influence starts the sum (`0 + w v`, as skin_frame's zero start: the
+            // same bits, the sign of a zero included) without reading the outputs.
+            let (xs, ys, zs) = (&mut x[..len], &mut y[..len], &mut z[..len]);
+            if first {
+                for f in 0..len {
+                    let vx = g0[f] * o.x + g3[f] * o.y + g6[f] * o.z + p0[f];
+                    let vy = g1[f] * o.x + g4[f] * o.y + g7[f] * o.z + p1[f];
+                    let vz = g2[f] * o.x + g5[f] * o.y + g8[f] * o.z + p2[f];
+                    xs[f] = 0.0 + w * vx;
+                    ys[f] = 0.0 + w * vy;
+                    zs[f] = 0.0 + w * vz;
+                }
+            } else {
+                for f in 0..len {
+                    let vx = g0[f] * o.x + g3[f] * o.y + g6[f] * o.z + p0[f];
+                    let vy = g1[f] * o.x + g4[f] * o.y + g7[f] * o.z + p1[f];
+                    let vz = g2[f] * o.x + g5[f] * o.y + g8[f] * o.z + p2[f];
+                    xs[f] += w * vx;
+                    ys[f] += w * vy;
+                    zs[f] += w * vz;
+                }
             }
+            first = false;
+        }
+        if first {
+            // No influence: the point stays at the origin, as in skin_frame.
+            x.fill(0.0);
+            y.fill(0.0);
+            z.fill(0.0);
         }
     }
 

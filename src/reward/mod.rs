@@ -39,6 +39,24 @@
 //! - Every norm that is differentiated uses a zero direction at zero length ([`terms::NORM_EPS2`]).
 //!
 //! All positions (poses, history joints, goals, the scene) are in one frame, the room's.
+//!
+//! How one call is kept cheap (the guidance makes 16 per chunk; `benches/reward_call.rs`
+//! times it against [`Rewards::evaluate_reference`], the plain dense form of the same
+//! definitions, which the tests also check it against: values bit for bit, gradients to
+//! float rounding):
+//! - Only what the evaluated terms read is computed. With a gradient, a zero-weight term is
+//!   skipped (it reads 0 in the breakdown): locomotion (penetration 0) skins no markers and
+//!   makes no SDF query; lie (skating 0, contact on the back set) skins no foot vertex. A
+//!   call without a gradient evaluates every term.
+//! - The 808 foot vertices: each vertex's trajectory over the clip is skinned at once, SIMD
+//!   over frames ([`ForwardKinematics::skin_point_frames`], bit for bit the per-frame
+//!   skinning), in blocks that stay in L1, and folded into per-frame running minima of
+//!   `|z - floor|` and of the squared step; nothing per vertex and frame is stored.
+//! - Point gradients are sparse: the minima send their subgradient to one vertex per frame
+//!   (per frame pair for skating), so the feet and the seat set send a few hundred
+//!   [`FkGrad::add_point`]s instead of a dense buffer of every vertex at every frame.
+//! - The joint chain keeps the Rodrigues coefficients of the forward pass for the VJP and
+//!   writes both Rodrigues' formula and its VJP without matrix products (see `body::fk`).
 
 pub mod field;
 pub mod terms;
@@ -414,6 +432,13 @@ impl<'a> Laps<'a> {
     }
 }
 
+/// Gives `v` length `n`, new entries `x`, old ones kept: for buffers that are overwritten
+/// before they are read (no allocation within capacity).
+#[inline]
+fn sized<T: Copy>(v: &mut Vec<T>, n: usize, x: T) {
+    v.resize(n, x);
+}
+
 /// Clears `v` and fills it with `n` copies of `x` (no allocation within capacity).
 #[inline]
 fn refill<T: Copy>(v: &mut Vec<T>, n: usize, x: T) {
@@ -647,7 +672,7 @@ impl Rewards {
             s.minima.reset(frames);
             let nb = FOOT_BLOCK * frames;
             for v in [&mut s.px, &mut s.py, &mut s.pz] {
-                refill(v, nb, 0.0);
+                v.resize(nb, 0.0);
             }
             for start in (0..nf).step_by(FOOT_BLOCK) {
                 let block = start..(start + FOOT_BLOCK).min(nf);
@@ -698,7 +723,7 @@ impl Rewards {
         let penetration_on = on(ws.penetration);
         let nm = self.fk.markers.len();
         let penetration = if penetration_on {
-            refill(&mut s.markers, frames * nm, Vec3::ZERO);
+            sized(&mut s.markers, frames * nm, Vec3::ZERO);
             self.fk.skin_points_by_point(
                 &s.state,
                 &self.fk.markers,
@@ -708,8 +733,8 @@ impl Rewards {
             );
             laps.lap(|t| &mut t.fk);
             refill(&mut s.d_markers, frames * nm, Vec3::ZERO);
-            refill(&mut s.sdf_d, frames * nm, 0.0);
-            refill(&mut s.sdf_g, frames * nm, Vec3::ZERO);
+            sized(&mut s.sdf_d, frames * nm, 0.0);
+            sized(&mut s.sdf_g, frames * nm, Vec3::ZERO);
             scene.sdf_batch(&s.markers, &mut s.sdf_d, &mut s.sdf_g);
             terms::penetration(
                 &s.markers,
@@ -731,12 +756,12 @@ impl Rewards {
         if let Some(set) = seat {
             let ns = set.len();
             let n = tail.len() * ns;
-            refill(&mut s.seat, n, Vec3::ZERO);
+            sized(&mut s.seat, n, Vec3::ZERO);
             self.fk
                 .skin_points_by_point(&s.state, set, tail.clone(), &mut s.seat, &mut s.coords);
             laps.lap(|t| &mut t.fk);
-            refill(&mut s.seat_sdf_d, n, 0.0);
-            refill(&mut s.seat_sdf_g, n, Vec3::ZERO);
+            sized(&mut s.seat_sdf_d, n, 0.0);
+            sized(&mut s.seat_sdf_g, n, Vec3::ZERO);
             scene.sdf_batch(&s.seat, &mut s.seat_sdf_d, &mut s.seat_sdf_g);
             contact = terms::sdf_contact_sparse(
                 &s.seat_sdf_d,
