@@ -9,6 +9,8 @@
 //! (losses, minima, SDF queries) and VJP (point gradients to joints, backprop to poses), from
 //! `evaluate_profiled` / the reference's phases. Guards the per-guidance-iteration reward
 //! cost: a guided chunk makes 16 such calls (K = 2 iterations x 8 steps).
+//! Rows: the synthetic clip of `benches/reward.rs` per action, and (`Locomotion CMU`) 160
+//! frames of the real CMU walk 05_01 when the shared data folder has it.
 //! Run: `cargo bench -p dip --bench reward_call` (`DIP_BENCH_ROUNDS` rounds of 20 calls each).
 use dip::body::BodyModel;
 use dip::body::fk::POSE_DIM;
@@ -84,6 +86,39 @@ fn clip() -> Vec<f32> {
         .collect()
 }
 
+/// 160 frames of CMU 05_01 ("walk") through the dataset pipeline (40 fps, retargeted, floor
+/// fixed), from the shared data folder; None when it is not there.
+fn cmu_walk() -> Option<Vec<f32>> {
+    use dip::mocap::{bvh::Bvh, dataset, resample::RotationClip, retarget};
+    let path = dip::scene::load::shared_data_path("mocap/cmu/bvh/05/05_01.bvh")?;
+    let bvh = Bvh::from_path(&path).map_err(|e| eprintln!("{e}")).ok()?;
+    let body = BodyModel::embedded();
+    let skip = dataset::leading_padding_frames(&bvh);
+    let rt = retarget::Retargeter::new(
+        body,
+        bvh.joints(),
+        "05_01",
+        dip::mocap::euler::CMU_METRES_PER_UNIT,
+    )
+    .map_err(|e| eprintln!("{e}"))
+    .ok()?;
+    let clip = RotationClip::from_bvh(&bvh, skip)
+        .resample(1.0 / f64::from(dip::motion::pose::FPS))
+        .map_err(|e| eprintln!("{e}"))
+        .ok()?;
+    let mut poses = rt.retarget_clip(&clip).map_err(|e| eprintln!("{e}")).ok()?;
+    let fk = dip::body::fk::ForwardKinematics::new(body);
+    let mut st = dip::body::fk::FkState::with_capacity(clip.n_frames());
+    fk.forward(&poses, &mut st);
+    let mut joints = st.joints().to_vec();
+    retarget::fix_floor(&mut poses, &mut joints, rt.rest_foot_height());
+    if poses.len() < FRAMES * POSE_DIM {
+        eprintln!("{}: {} frames only", path.display(), poses.len() / POSE_DIM);
+        return None;
+    }
+    Some(poses[..FRAMES * POSE_DIM].to_vec())
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
@@ -151,13 +186,26 @@ fn main() {
         "after fk/terms/vjp",
         "max |dg|"
     );
-    for (action, goal) in [
+    let walk = cmu_walk();
+    if walk.is_none() {
+        println!("(CMU 05_01 not found under the shared data folder: no real-walk row)");
+    }
+    for (action, goal, real) in [
         (
             Action::Locomotion,
             Goal::Reach {
                 target: Vec2::new(0.5, 3.0),
                 speed: 1.0,
             },
+            false,
+        ),
+        (
+            Action::Locomotion,
+            Goal::Reach {
+                target: Vec2::new(0.5, 3.0),
+                speed: 1.0,
+            },
+            true,
         ),
         (
             Action::Sit,
@@ -166,6 +214,7 @@ fn main() {
                 facing: Some(Vec3::NEG_Y),
                 frames: 20,
             },
+            false,
         ),
         (
             Action::Lie,
@@ -174,8 +223,14 @@ fn main() {
                 facing: Some(Vec3::Z),
                 frames: 20,
             },
+            false,
         ),
     ] {
+        let poses = match (real, &walk) {
+            (false, _) => &poses,
+            (true, Some(w)) => w,
+            (true, None) => continue,
+        };
         let rewards = Rewards::for_action(body, action).expect("body sets");
         let mut scratch = RewardScratch::new(&rewards, FRAMES);
         let mut scratch_ref = RewardScratch::new(&rewards, FRAMES);
@@ -242,7 +297,7 @@ fn main() {
         let f = |p: [f64; 3]| format!("{:.3}/{:.3}/{:.3}", p[0], p[1], p[2]);
         println!(
             "{:<11} {:>6.3} {:>6.3} {:>5.2}x | {:>6.3} {:>6.3} {:>5.2}x | {:>19} | {:>19} | {:>8.1e}",
-            format!("{action:?}"),
+            format!("{action:?}{}", if real { " CMU" } else { "" }),
             wb,
             wa,
             wb / wa,
@@ -253,6 +308,34 @@ fn main() {
             f(ms(&pa)),
             dg
         );
+        let (culled, all) = scratch.feet_culled();
+        if all > 0 {
+            // The same call without the culling, interleaved with the culled one.
+            let plain = Rewards::for_action(body, action)
+                .expect("body sets")
+                .without_foot_culling();
+            let mut sp = RewardScratch::new(&plain, FRAMES);
+            let (mut on, mut off) = (Vec::new(), Vec::new());
+            for _ in 0..rounds {
+                for (r, s, v) in [
+                    (&rewards, &mut scratch, &mut on),
+                    (&plain, &mut sp, &mut off),
+                ] {
+                    for _ in 0..PER_ROUND {
+                        let t0 = Instant::now();
+                        black_box(r.evaluate(black_box(poses), &task, &room, s, Some(&mut grad)));
+                        v.push(t0.elapsed().as_secs_f64() * 1e3);
+                    }
+                }
+            }
+            println!(
+                "{:<11} foot culling: {culled} of {all} (group, frame) pairs skipped; warm {:.3} ms \
+                 with, {:.3} without",
+                "",
+                median(&mut on),
+                median(&mut off)
+            );
+        }
     }
     // The joint chain alone (every action pays it): FK forward, and reset + backprop.
     let r = Rewards::for_action(body, Action::Lie).expect("body sets");

@@ -299,6 +299,7 @@ pub struct Rewards {
     fk: ForwardKinematics,
     feet: PointSet,
     feet_idx: Vec<u32>,
+    foot_cull: FootCull,
     gluteus: PointSet,
     back: PointSet,
     /// Term weights (the evaluation uses these; change them freely).
@@ -330,6 +331,8 @@ pub struct RewardScratch {
     coords: [Vec<f32>; 3],
     /// Per-frame minima over the foot points.
     minima: FrameMinima,
+    /// The frames each rigid foot group must be evaluated at.
+    cull: CullPlan,
     /// Sparse point gradients of the feet and of the seat set.
     feet_grads: Vec<PointGrad>,
     seat_grads: Vec<PointGrad>,
@@ -374,6 +377,7 @@ impl RewardScratch {
             pz: Vec::with_capacity(nb),
             coords: std::array::from_fn(|_| Vec::with_capacity(frames)),
             minima: FrameMinima::with_capacity(frames),
+            cull: CullPlan::with_capacity(rewards.foot_cull.groups.len(), frames),
             feet_grads: Vec::with_capacity(3 * frames),
             seat_grads: Vec::with_capacity(frames),
             dense: DenseScratch::default(),
@@ -383,6 +387,12 @@ impl RewardScratch {
     /// Joint positions of the last evaluated clip (`frames * 22`).
     pub fn joints(&self) -> &[Vec3] {
         self.state.joints()
+    }
+
+    /// How much of the foot work the exact culling skipped in the last evaluation that read
+    /// the feet: `(culled, total)` (rigid foot group, frame) pairs.
+    pub fn feet_culled(&self) -> (usize, usize) {
+        self.cull.culled()
     }
 
     /// Marker positions of the last evaluated clip (`frames * 67`); empty when that
@@ -432,6 +442,272 @@ impl<'a> Laps<'a> {
     }
 }
 
+/// Edge of the rest-offset cells that split the rigid foot points into culling groups (m): a
+/// group's radius bounds how far its points can be from its representative.
+const CULL_CELL: f32 = 0.025;
+
+/// Culled gaps shorter than this many frames are evaluated anyway (a run costs a call).
+const CULL_GAP: usize = 8;
+
+/// Marks a foot point that belongs to no rigid group (it is blended over several joints).
+const NO_GROUP: u8 = u8::MAX;
+
+/// Foot points that move rigidly with one joint (one influence of weight 1: 614 of the 808
+/// foot vertices, on the ankles and feet), grouped by joint and by [`CULL_CELL`] cell of
+/// their rest offset, for exact culling: at a frame
+/// where a group's lower bound exceeds an upper bound of the minimum over all points, no
+/// point of the group can be (or tie) the minimum, so it is neither skinned nor folded there.
+///
+/// With `rep` a point of the group and `r = max |o_i - o_rep|` over its rest offsets:
+/// heights `|z_i - floor| >= |z_rep - floor| - r` (a rotation moves no offset by more than
+/// its length) and steps `|x_i[f+1] - x_i[f]| >= |x_rep[f+1] - x_rep[f]| - |G[f+1] - G[f]|_F r`.
+/// The upper bound is the smallest `rep` value over the groups (each `rep` is a point of the
+/// set). A margin far above the f32 rounding of the positions keeps the culling exact: the
+/// minima, arg-mins and so the losses and gradients are those of every point evaluated.
+/// Walking gives most of the saving: while one foot is planted the other one's groups are
+/// culled.
+#[derive(Clone, Debug, Default)]
+struct FootCull {
+    /// Per foot point: its group, or [`NO_GROUP`].
+    group_of: Vec<u8>,
+    groups: Vec<RigidGroup>,
+}
+
+/// One rigid group of foot points.
+#[derive(Clone, Copy, Debug)]
+struct RigidGroup {
+    joint: usize,
+    /// The representative point (the group's first, in set order).
+    rep: usize,
+    /// `max |o_i - o_rep|` over the group, slightly inflated.
+    radius: f32,
+}
+
+impl FootCull {
+    fn new(set: &PointSet) -> Self {
+        let mut group_of = vec![NO_GROUP; set.len()];
+        let mut groups: Vec<RigidGroup> = Vec::new();
+        // Group key: the joint and the cell of the rest offset on a CULL_CELL grid.
+        let mut keys: Vec<(usize, [i32; 3])> = Vec::new();
+        for (i, sp) in set.points.iter().enumerate() {
+            let mut live = (0..sp.weights.len()).filter(|&k| sp.weights[k] != 0.0);
+            let (Some(k), None) = (live.next(), live.next()) else {
+                continue;
+            };
+            if sp.weights[k] != 1.0 {
+                continue;
+            }
+            let joint = sp.joints[k] as usize;
+            let o = sp.offsets[k];
+            let key = (joint, (o / CULL_CELL).floor().as_ivec3().to_array());
+            let g = match keys.iter().position(|k| *k == key) {
+                Some(g) => g,
+                None if groups.len() < NO_GROUP as usize => {
+                    keys.push(key);
+                    groups.push(RigidGroup {
+                        joint,
+                        rep: i,
+                        radius: 0.0,
+                    });
+                    groups.len() - 1
+                }
+                None => continue,
+            };
+            let rep = &set.points[groups[g].rep];
+            let krep = (0..rep.weights.len())
+                .find(|&k| rep.weights[k] != 0.0)
+                .unwrap_or(0);
+            let d = (o - rep.offsets[krep]).length();
+            groups[g].radius = groups[g].radius.max(d);
+            group_of[i] = g as u8;
+        }
+        for g in &mut groups {
+            g.radius = g.radius * (1.0 + 1e-4) + 1e-6;
+        }
+        Self { group_of, groups }
+    }
+
+    /// The group of foot point `i` ([`NO_GROUP`] for none).
+    #[inline]
+    fn group(&self, i: usize) -> u8 {
+        self.group_of.get(i).copied().unwrap_or(NO_GROUP)
+    }
+
+    /// Fills `plan` with the frame runs each group must be evaluated at on the last forward
+    /// pass (`tmp`: one point's coordinates).
+    #[allow(clippy::too_many_arguments)]
+    fn plan(
+        &self,
+        fk: &ForwardKinematics,
+        state: &FkState,
+        set: &PointSet,
+        floor: f32,
+        heights: bool,
+        steps: bool,
+        plan: &mut CullPlan,
+        tmp: &mut [Vec<f32>; 3],
+    ) {
+        let frames = state.frames();
+        let ng = self.groups.len();
+        plan.reset(ng, frames);
+        if ng == 0 {
+            return;
+        }
+        // Margin: far above the rounding of positions of this magnitude.
+        let scale = state
+            .joints()
+            .iter()
+            .fold(1.0f32, |m, p| m.max(p.abs().max_element()));
+        let margin = 1e-5 * scale;
+        for v in tmp.iter_mut() {
+            v.clear();
+            v.resize(frames, 0.0);
+        }
+        let steps_n = frames.saturating_sub(1);
+        for (g, grp) in self.groups.iter().enumerate() {
+            let [x, y, z] = &mut *tmp;
+            fk.skin_point_frames(state, &set.points[grp.rep], 0..frames, x, y, z);
+            for f in 0..frames {
+                plan.rep_h[g * frames + f] = (z[f] - floor).abs();
+            }
+            for f in 0..steps_n {
+                let d = Vec3::new(x[f + 1] - x[f], y[f + 1] - y[f], z[f + 1] - z[f]);
+                plan.rep_s[g * frames + f] = d.length();
+            }
+        }
+        // |G[f+1] - G[f]|_F per joint and frame pair (the groups share a few joints).
+        let rot = state.global_rotations();
+        for (g, grp) in self.groups.iter().enumerate() {
+            let j = grp.joint;
+            if let Some(first) = self.groups[..g].iter().position(|o| o.joint == j) {
+                plan.dg
+                    .copy_within(first * frames..(first + 1) * frames, g * frames);
+                continue;
+            }
+            for f in 0..steps_n {
+                let dg = rot[(f + 1) * NUM_JOINTS + j] - rot[f * NUM_JOINTS + j];
+                plan.dg[g * frames + f] = (dg.x_axis.length_squared()
+                    + dg.y_axis.length_squared()
+                    + dg.z_axis.length_squared())
+                .sqrt();
+            }
+        }
+        for f in 0..frames {
+            let (mut ub_h, mut ub_s) = (f32::INFINITY, f32::INFINITY);
+            for g in 0..ng {
+                let h = plan.rep_h[g * frames + f];
+                if h < ub_h {
+                    ub_h = h;
+                }
+                if f < steps_n {
+                    let v = plan.rep_s[g * frames + f];
+                    if v < ub_s {
+                        ub_s = v;
+                    }
+                }
+            }
+            for (g, grp) in self.groups.iter().enumerate() {
+                // `!(lb > ub)`: a NaN bound never culls.
+                if heights && !(plan.rep_h[g * frames + f] - grp.radius > ub_h + margin) {
+                    plan.need[g * frames + f] = true;
+                }
+                if steps && f < steps_n {
+                    let lb = plan.rep_s[g * frames + f] - plan.dg[g * frames + f] * grp.radius;
+                    if !(lb > ub_s + margin) {
+                        plan.need[g * frames + f] = true;
+                        plan.need[g * frames + f + 1] = true;
+                    }
+                }
+            }
+        }
+        plan.build_runs(ng, frames);
+    }
+}
+
+/// Per call: the frames each rigid foot group is evaluated at, as runs of frames.
+#[derive(Clone, Debug, Default)]
+struct CullPlan {
+    rep_h: Vec<f32>,
+    rep_s: Vec<f32>,
+    /// `|G[f+1] - G[f]|_F` of each group's joint.
+    dg: Vec<f32>,
+    /// `need[g * frames + f]`.
+    need: Vec<bool>,
+    runs: Vec<core::ops::Range<usize>>,
+    /// Group `g`'s runs are `runs[first[g]..first[g + 1]]`.
+    first: Vec<usize>,
+}
+
+impl CullPlan {
+    fn with_capacity(groups: usize, frames: usize) -> Self {
+        let n = groups * frames;
+        Self {
+            rep_h: Vec::with_capacity(n),
+            rep_s: Vec::with_capacity(n),
+            dg: Vec::with_capacity(n),
+            need: Vec::with_capacity(n),
+            runs: Vec::with_capacity(n / 2 + groups),
+            first: Vec::with_capacity(groups + 1),
+        }
+    }
+
+    fn reset(&mut self, groups: usize, frames: usize) {
+        let n = groups * frames;
+        refill(&mut self.rep_h, n, f32::INFINITY);
+        refill(&mut self.rep_s, n, f32::INFINITY);
+        refill(&mut self.dg, n, 0.0);
+        refill(&mut self.need, n, false);
+        self.runs.clear();
+        self.first.clear();
+        self.first.push(0);
+    }
+
+    fn build_runs(&mut self, groups: usize, frames: usize) {
+        for g in 0..groups {
+            let need = &self.need[g * frames..(g + 1) * frames];
+            let start = self.runs.len();
+            let mut f = 0;
+            while f < frames {
+                if need[f] {
+                    let s = f;
+                    while f < frames && need[f] {
+                        f += 1;
+                    }
+                    // Gaps shorter than CULL_GAP frames are evaluated too (cheaper than
+                    // another run; evaluating a culled frame changes nothing).
+                    match self.runs[start..].last_mut() {
+                        Some(last) if s - last.end < CULL_GAP => last.end = f,
+                        _ => self.runs.push(s..f),
+                    }
+                } else {
+                    f += 1;
+                }
+            }
+            self.first.push(self.runs.len());
+        }
+    }
+
+    /// The frame runs of group `g` (`all` for [`NO_GROUP`] or before any plan).
+    #[inline]
+    fn runs<'a>(
+        &'a self,
+        g: u8,
+        all: &'a [core::ops::Range<usize>],
+    ) -> impl Iterator<Item = core::ops::Range<usize>> + 'a {
+        let r = if g == NO_GROUP || g as usize + 1 >= self.first.len() {
+            all
+        } else {
+            &self.runs[self.first[g as usize]..self.first[g as usize + 1]]
+        };
+        r.iter().cloned()
+    }
+
+    /// `(group-frames culled, group-frames)` of the plan.
+    fn culled(&self) -> (usize, usize) {
+        (self.need.iter().filter(|n| !**n).count(), self.need.len())
+    }
+}
+
 /// Gives `v` length `n`, new entries `x`, old ones kept: for buffers that are overwritten
 /// before they are read (no allocation within capacity).
 #[inline]
@@ -463,9 +739,12 @@ impl Rewards {
         }
         feet.sort_unstable();
         feet.dedup();
+        let feet_set = PointSet::from_vertices(body, feet.iter().copied());
+        let foot_cull = FootCull::new(&feet_set);
         Ok(Self {
             fk: ForwardKinematics::new(body),
-            feet: PointSet::from_vertices(body, feet.iter().copied()),
+            feet: feet_set,
+            foot_cull,
             feet_idx: feet,
             gluteus: PointSet::from_vertices(body, set("gluteus")?),
             back: PointSet::from_vertices(body, set("back")?),
@@ -480,6 +759,14 @@ impl Rewards {
     /// As [`Rewards::new`].
     pub fn for_action(body: &BodyModel, action: Action) -> Result<Self, RewardError> {
         Self::new(body, RewardWeights::for_action(action))
+    }
+
+    /// The same rewards without the exact foot culling (see [`RewardScratch::feet_culled`]):
+    /// the same results, every foot point evaluated at every frame; for measuring the
+    /// culling.
+    pub fn without_foot_culling(mut self) -> Self {
+        self.foot_cull = FootCull::default();
+        self
     }
 
     /// The forward kinematics the rewards use.
@@ -674,28 +961,51 @@ impl Rewards {
             for v in [&mut s.px, &mut s.py, &mut s.pz] {
                 v.resize(nb, 0.0);
             }
+            self.foot_cull.plan(
+                &self.fk,
+                &s.state,
+                &self.feet,
+                floor,
+                floor_contact,
+                skating_on,
+                &mut s.cull,
+                &mut s.coords,
+            );
+            laps.lap(|t| &mut t.terms);
+            let all = [0..frames];
             for start in (0..nf).step_by(FOOT_BLOCK) {
                 let block = start..(start + FOOT_BLOCK).min(nf);
-                for (b, sp) in self.feet.points[block.clone()].iter().enumerate() {
-                    let r = b * frames..(b + 1) * frames;
-                    self.fk.skin_point_frames(
-                        &s.state,
-                        sp,
-                        0..frames,
-                        &mut s.px[r.clone()],
-                        &mut s.py[r.clone()],
-                        &mut s.pz[r],
-                    );
+                for (b, i) in block.clone().enumerate() {
+                    let sp = &self.feet.points[i];
+                    for r in s.cull.runs(self.foot_cull.group(i), &all) {
+                        let o = b * frames + r.start..b * frames + r.end;
+                        self.fk.skin_point_frames(
+                            &s.state,
+                            sp,
+                            r.clone(),
+                            &mut s.px[o.clone()],
+                            &mut s.py[o.clone()],
+                            &mut s.pz[o],
+                        );
+                    }
                 }
                 laps.lap(|t| &mut t.fk);
                 for (b, i) in block.enumerate() {
-                    let r = b * frames..(b + 1) * frames;
-                    if floor_contact {
-                        s.minima.fold_height(i as u32, &s.pz[r.clone()], floor);
-                    }
-                    if skating_on {
-                        s.minima
-                            .fold_step(i as u32, &s.px[r.clone()], &s.py[r.clone()], &s.pz[r]);
+                    for r in s.cull.runs(self.foot_cull.group(i), &all) {
+                        let o = b * frames + r.start..b * frames + r.end;
+                        if floor_contact {
+                            s.minima
+                                .fold_height(i as u32, &s.pz[o.clone()], floor, r.start);
+                        }
+                        if skating_on {
+                            s.minima.fold_step(
+                                i as u32,
+                                &s.px[o.clone()],
+                                &s.py[o.clone()],
+                                &s.pz[o],
+                                r.start,
+                            );
+                        }
                     }
                 }
                 laps.lap(|t| &mut t.terms);

@@ -279,12 +279,15 @@ impl FrameMinima {
         ]
     }
 
-    /// Folds point `point`'s heights `z` (one per frame) into the floor-contact minima.
+    /// Folds point `point`'s heights `z` (one per frame, from frame `start`) into the
+    /// floor-contact minima.
     #[inline]
-    pub fn fold_height(&mut self, point: u32, z: &[f32], floor: f32) {
-        let n = self.h.len();
-        let z = &z[..n];
-        let (h, arg) = (&mut self.h[..n], &mut self.h_arg[..n]);
+    pub fn fold_height(&mut self, point: u32, z: &[f32], floor: f32, start: usize) {
+        let n = z.len();
+        let (h, arg) = (
+            &mut self.h[start..start + n],
+            &mut self.h_arg[start..start + n],
+        );
         for f in 0..n {
             let a = (z[f] - floor).abs();
             let t = a < h[f];
@@ -293,12 +296,16 @@ impl FrameMinima {
         }
     }
 
-    /// Folds point `point`'s trajectory (one position per frame) into the skating minima.
+    /// Folds point `point`'s trajectory (one position per frame, from frame `start`) into
+    /// the skating minima of the frame pairs it covers.
     #[inline]
-    pub fn fold_step(&mut self, point: u32, x: &[f32], y: &[f32], z: &[f32]) {
-        let n = self.s2.len();
+    pub fn fold_step(&mut self, point: u32, x: &[f32], y: &[f32], z: &[f32], start: usize) {
+        let n = x.len().saturating_sub(1);
         let (x, y, z) = (&x[..n + 1], &y[..n + 1], &z[..n + 1]);
-        let (s2, arg) = (&mut self.s2[..n], &mut self.s_arg[..n]);
+        let (s2, arg) = (
+            &mut self.s2[start..start + n],
+            &mut self.s_arg[start..start + n],
+        );
         for f in 0..n {
             let (dx, dy, dz) = (x[f + 1] - x[f], y[f + 1] - y[f], z[f + 1] - z[f]);
             let d2 = dx * dx + dy * dy + dz * dz;
@@ -557,8 +564,8 @@ mod tests {
                 let c =
                     |k: usize| -> Vec<f32> { (0..frames).map(|f| x[f * points + i][k]).collect() };
                 let (px, py, pz) = (c(0), c(1), c(2));
-                m.fold_height(i as u32, &pz, floor);
-                m.fold_step(i as u32, &px, &py, &pz);
+                m.fold_height(i as u32, &pz, floor, 0);
+                m.fold_step(i as u32, &px, &py, &pz, 0);
             }
             let pos = |i: u32, f: usize| x[f * points + i as usize];
             let mut sparse = Vec::new();

@@ -904,6 +904,7 @@ fn evaluate_matches_the_dense_reference_values_bit_for_bit_and_gradients_closely
         c: Vec3::new(0.0, 0.0, 1.0),
         half: Vec3::new(2.0, 0.15, 2.0),
     };
+    let mut culled = 0;
     for (weights, poses, action, goal) in reference_cases() {
         let r = rewards(weights);
         let task = RewardTask {
@@ -924,6 +925,7 @@ fn evaluate_matches_the_dense_reference_values_bit_for_bit_and_gradients_closely
             let mut gf = vec![0.0f32; poses.len()];
             let mut gd = vec![1.0f32; poses.len()];
             let bf = r.evaluate(&poses, &task, scene, &mut s, Some(&mut gf));
+            culled += s.feet_culled().0;
             let bd = r.evaluate_reference(&poses, &task, scene, &mut s, Some(&mut gd), None);
             assert!(
                 (bf.total - bd.total).abs() <= 1e-6 * bd.total.abs(),
@@ -939,6 +941,59 @@ fn evaluate_matches_the_dense_reference_values_bit_for_bit_and_gradients_closely
                     "{label}, scene {k}, dim {i}: {a} vs {b}"
                 );
             }
+        }
+    }
+    assert!(
+        culled > 0,
+        "the foot culling never triggered: the check proves nothing"
+    );
+}
+
+/// A walk-like clip: the left leg still (its foot planted), the right leg swinging, the
+/// pelvis gliding forward, so the exact foot culling skips most of the right foot.
+fn planted_swing_clip(frames: usize) -> Vec<f32> {
+    use crate::body::skeleton::joint;
+    let mut out = vec![0.0f32; frames * POSE_DIM];
+    for f in 0..frames {
+        let p = &mut out[f * POSE_DIM..(f + 1) * POSE_DIM];
+        let t = f as f32 / FPS;
+        p[3 * joint::RIGHT_HIP] = 0.6 * (6.0 * t).sin();
+        p[3 * joint::RIGHT_KNEE] = 0.5 + 0.4 * (6.0 * t + 1.0).sin();
+        p[TRANS_OFFSET + 1] = 0.002 * f as f32;
+    }
+    out
+}
+
+#[test]
+fn exact_foot_culling_skips_the_swing_foot_and_changes_nothing() {
+    let frames = 40;
+    let poses = planted_swing_clip(frames);
+    for action in [Action::Locomotion, Action::Sit] {
+        let r = rewards(RewardWeights::for_action(action));
+        let plain = rewards(RewardWeights::for_action(action)).without_foot_culling();
+        let task = RewardTask {
+            action,
+            history: &[],
+            goal: Goal::None,
+        };
+        let mut s = RewardScratch::new(&r, frames);
+        let mut sp = RewardScratch::new(&plain, frames);
+        for floor in [0.0f32, 0.004, -0.02] {
+            let scene = Floor(floor);
+            let a = r.evaluate(&poses, &task, &scene, &mut s, None);
+            let b = plain.evaluate(&poses, &task, &scene, &mut sp, None);
+            assert_eq!(a, b, "{action:?} floor {floor}: values");
+            let dense = r.evaluate_reference(&poses, &task, &scene, &mut sp, None, None);
+            assert_eq!(a, dense, "{action:?} floor {floor}: reference");
+            let (mut ga, mut gb) = (vec![0.0; poses.len()], vec![0.0; poses.len()]);
+            r.evaluate(&poses, &task, &scene, &mut s, Some(&mut ga));
+            plain.evaluate(&poses, &task, &scene, &mut sp, Some(&mut gb));
+            assert_eq!(ga, gb, "{action:?} floor {floor}: gradients");
+            let (culled, all) = s.feet_culled();
+            assert!(
+                4 * culled > all,
+                "{action:?}: only {culled} of {all} culled"
+            );
         }
     }
 }
