@@ -255,7 +255,7 @@ fn main() {
                         let t0 = Instant::now();
                         if fast {
                             black_box(rewards.evaluate(
-                                black_box(&poses),
+                                black_box(poses),
                                 &task,
                                 &room,
                                 &mut scratch,
@@ -263,7 +263,7 @@ fn main() {
                             ));
                         } else {
                             black_box(rewards.evaluate_reference(
-                                black_box(&poses),
+                                black_box(poses),
                                 &task,
                                 &room,
                                 &mut scratch_ref,
@@ -279,14 +279,14 @@ fn main() {
         let (mut pb, mut pa) = (RewardPhases::default(), RewardPhases::default());
         for _ in 0..rounds * PER_ROUND / 4 {
             rewards.evaluate_reference(
-                &poses,
+                poses,
                 &task,
                 &room,
-                &mut scratch,
+                &mut scratch_ref,
                 Some(&mut grad_ref),
                 Some(&mut pb),
             );
-            rewards.evaluate_profiled(&poses, &task, &room, &mut scratch, Some(&mut grad), &mut pa);
+            rewards.evaluate_profiled(poses, &task, &room, &mut scratch, Some(&mut grad), &mut pa);
         }
         let dg = grad
             .iter()

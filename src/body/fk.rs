@@ -147,7 +147,8 @@ impl FkState {
 #[derive(Clone, Debug, Default)]
 pub struct FkGrad {
     pos: Vec<Vec3>,
-    rot: Vec<Mat3>,
+    /// Rotation gradients (SIMD form: the backward sweep multiplies them).
+    rot: Vec<Mat3A>,
 }
 
 impl FkGrad {
@@ -166,7 +167,7 @@ impl FkGrad {
         self.pos.clear();
         self.pos.resize(n, Vec3::ZERO);
         self.rot.clear();
-        self.rot.resize(n, Mat3::ZERO);
+        self.rot.resize(n, Mat3A::ZERO);
     }
 
     /// Adds `d_joints` (`frames * 22`) to the joint-position gradient.
@@ -195,7 +196,7 @@ impl FkGrad {
                 let j = b + point.joints[k] as usize;
                 let wd = w * d;
                 self.pos[j] += wd;
-                self.rot[j] += outer(wd, point.offsets[k]);
+                self.rot[j] += outer_a(wd, point.offsets[k]);
             }
         }
     }
@@ -266,20 +267,29 @@ impl ForwardKinematics {
                     state.pos[base] = self.rest[0] + t;
                 } else {
                     let p = base + PARENTS[j] as usize;
-                    let gp = state.global[p];
-                    state.global[base + j] = gp * r;
-                    state.pos[base + j] = state.pos[p] + gp * self.bone[j];
+                    let gp = Mat3A::from(state.global[p]);
+                    state.global[base + j] = Mat3::from(gp * Mat3A::from(r));
+                    state.pos[base + j] = state.pos[p] + Vec3::from(gp * Vec3A::from(self.bone[j]));
                 }
             }
         }
         state.cols.resize(n * COLS, 0.0);
-        for j in 0..NUM_JOINTS {
-            let c = &mut state.cols[j * COLS * frames..(j + 1) * COLS * frames];
-            for f in 0..frames {
-                let g = state.global[f * NUM_JOINTS + j].to_cols_array();
-                let p = state.pos[f * NUM_JOINTS + j];
-                for (k, v) in g.into_iter().chain(p.to_array()).enumerate() {
-                    c[k * frames + f] = v;
+        if frames > 0 {
+            let (global, pos) = (&state.global, &state.pos);
+            for (j, c) in state.cols.chunks_exact_mut(COLS * frames).enumerate() {
+                for (k, col) in c.chunks_exact_mut(frames).enumerate() {
+                    let (g, p) = (global[j..].iter(), pos[j..].iter());
+                    let g = g.step_by(NUM_JOINTS);
+                    let p = p.step_by(NUM_JOINTS);
+                    if k < 9 {
+                        for (o, m) in col.iter_mut().zip(g) {
+                            *o = m.col(k / 3)[k % 3];
+                        }
+                    } else {
+                        for (o, v) in col.iter_mut().zip(p) {
+                            *o = v[k - 9];
+                        }
+                    }
                 }
             }
         }
@@ -471,7 +481,7 @@ impl ForwardKinematics {
                         let j = sp.joints[k] as usize;
                         let wd = w * *d;
                         gp[j] += wd;
-                        gr[j] += outer(wd, sp.offsets[k]);
+                        gr[j] += outer_a(wd, sp.offsets[k]);
                     }
                 }
             }
@@ -499,17 +509,18 @@ impl ForwardKinematics {
                 let p = base + PARENTS[j] as usize;
                 let gpos = grad.pos[base + j];
                 let grot = grad.rot[base + j];
-                let gparent = state.global[p];
+                let gparent = Mat3A::from(state.global[p]);
+                let local = Mat3A::from(state.local[base + j]);
                 // p_j = p_par + G_par bone_j ; G_j = G_par R_j
                 grad.pos[p] += gpos;
-                let g_par_rot =
-                    outer(gpos, self.bone[j]) + grot * state.local[base + j].transpose();
+                let g_par_rot = outer_a(gpos, self.bone[j]) + grot * local.transpose();
                 grad.rot[p] += g_par_rot;
-                let g_local = gparent.transpose() * grot;
+                let g_local = Mat3::from(gparent.transpose() * grot);
                 let da = rodrigues_vjp_with(state.aa[base + j], state.coef[base + j], g_local);
                 out[3 * j..3 * j + 3].copy_from_slice(&da.to_array());
             }
-            let da = rodrigues_vjp_with(state.aa[base], state.coef[base], grad.rot[base]);
+            let da =
+                rodrigues_vjp_with(state.aa[base], state.coef[base], Mat3::from(grad.rot[base]));
             out[0..3].copy_from_slice(&da.to_array());
             let gt = grad.pos[base];
             out[TRANS_OFFSET..TRANS_OFFSET + 3].copy_from_slice(&gt.to_array());
@@ -536,10 +547,11 @@ impl ForwardKinematics {
     }
 }
 
-/// `a b^T`.
+/// `a b^T` in SIMD form.
 #[inline]
-fn outer(a: Vec3, b: Vec3) -> Mat3 {
-    Mat3::from_cols(a * b.x, a * b.y, a * b.z)
+fn outer_a(a: Vec3, b: Vec3) -> Mat3A {
+    let a = Vec3A::from(a);
+    Mat3A::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
 /// `vee(M - M^T)`: the vector `w` with `<M, [e_i]x> = w_i`.

@@ -64,6 +64,7 @@ pub mod terms;
 #[cfg(test)]
 mod tests;
 
+use std::cmp::Ordering::Greater;
 use std::time::{Duration, Instant};
 
 use glam::{Vec2, Vec3};
@@ -567,8 +568,8 @@ impl FootCull {
         for (g, grp) in self.groups.iter().enumerate() {
             let [x, y, z] = &mut *tmp;
             fk.skin_point_frames(state, &set.points[grp.rep], 0..frames, x, y, z);
-            for f in 0..frames {
-                plan.rep_h[g * frames + f] = (z[f] - floor).abs();
+            for (h, zf) in plan.rep_h[g * frames..(g + 1) * frames].iter_mut().zip(&*z) {
+                *h = (zf - floor).abs();
             }
             for f in 0..steps_n {
                 let d = Vec3::new(x[f + 1] - x[f], y[f + 1] - y[f], z[f + 1] - z[f]);
@@ -607,13 +608,14 @@ impl FootCull {
                 }
             }
             for (g, grp) in self.groups.iter().enumerate() {
-                // `!(lb > ub)`: a NaN bound never culls.
-                if heights && !(plan.rep_h[g * frames + f] - grp.radius > ub_h + margin) {
+                // Culled only when the lower bound is greater: a NaN bound never culls.
+                let keep = |lb: f32, ub: f32| lb.partial_cmp(&(ub + margin)) != Some(Greater);
+                if heights && keep(plan.rep_h[g * frames + f] - grp.radius, ub_h) {
                     plan.need[g * frames + f] = true;
                 }
                 if steps && f < steps_n {
                     let lb = plan.rep_s[g * frames + f] - plan.dg[g * frames + f] * grp.radius;
-                    if !(lb > ub_s + margin) {
+                    if keep(lb, ub_s) {
                         plan.need[g * frames + f] = true;
                         plan.need[g * frames + f + 1] = true;
                     }
@@ -972,12 +974,13 @@ impl Rewards {
                 &mut s.coords,
             );
             laps.lap(|t| &mut t.terms);
-            let all = [0..frames];
+            let full = 0..frames;
+            let all = core::slice::from_ref(&full);
             for start in (0..nf).step_by(FOOT_BLOCK) {
                 let block = start..(start + FOOT_BLOCK).min(nf);
                 for (b, i) in block.clone().enumerate() {
                     let sp = &self.feet.points[i];
-                    for r in s.cull.runs(self.foot_cull.group(i), &all) {
+                    for r in s.cull.runs(self.foot_cull.group(i), all) {
                         let o = b * frames + r.start..b * frames + r.end;
                         self.fk.skin_point_frames(
                             &s.state,
@@ -991,7 +994,7 @@ impl Rewards {
                 }
                 laps.lap(|t| &mut t.fk);
                 for (b, i) in block.enumerate() {
-                    for r in s.cull.runs(self.foot_cull.group(i), &all) {
+                    for r in s.cull.runs(self.foot_cull.group(i), all) {
                         let o = b * frames + r.start..b * frames + r.end;
                         if floor_contact {
                             s.minima
