@@ -465,8 +465,8 @@ const NO_GROUP: u8 = u8::MAX;
 /// The upper bound is the smallest `rep` value over the groups (each `rep` is a point of the
 /// set). A margin far above the f32 rounding of the positions keeps the culling exact: the
 /// minima, arg-mins and so the losses and gradients are those of every point evaluated.
-/// Walking gives most of the saving: while one foot is planted the other one's groups are
-/// culled.
+/// While one foot is planted the other one's groups are culled. Used where skating alone
+/// reads the feet (sit); see `evaluate_inner` for why not with the floor contact.
 #[derive(Clone, Debug, Default)]
 struct FootCull {
     /// Per foot point: its group, or [`NO_GROUP`].
@@ -963,16 +963,23 @@ impl Rewards {
             for v in [&mut s.px, &mut s.py, &mut s.pz] {
                 v.resize(nb, 0.0);
             }
-            self.foot_cull.plan(
-                &self.fk,
-                &s.state,
-                &self.feet,
-                floor,
-                floor_contact,
-                skating_on,
-                &mut s.cull,
-                &mut s.coords,
-            );
+            // Culling pays where only skating reads the feet (sit: measured 10-15% of the
+            // call); with floor contact too (locomotion) its planning cost what it saved on
+            // a real walk (CMU 05_01: 3-7% slower), so there every point is evaluated.
+            if skating_on && !floor_contact {
+                self.foot_cull.plan(
+                    &self.fk,
+                    &s.state,
+                    &self.feet,
+                    floor,
+                    floor_contact,
+                    skating_on,
+                    &mut s.cull,
+                    &mut s.coords,
+                );
+            } else {
+                s.cull.reset(0, frames);
+            }
             laps.lap(|t| &mut t.terms);
             let full = 0..frames;
             let all = core::slice::from_ref(&full);

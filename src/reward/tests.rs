@@ -968,7 +968,8 @@ fn planted_swing_clip(frames: usize) -> Vec<f32> {
 fn exact_foot_culling_skips_the_swing_foot_and_changes_nothing() {
     let frames = 40;
     let poses = planted_swing_clip(frames);
-    for action in [Action::Locomotion, Action::Sit] {
+    // Culling runs where skating alone reads the feet (sit); locomotion takes the plain path.
+    for action in [Action::Sit, Action::Locomotion] {
         let r = rewards(RewardWeights::for_action(action));
         let plain = rewards(RewardWeights::for_action(action)).without_foot_culling();
         let task = RewardTask {
@@ -990,10 +991,18 @@ fn exact_foot_culling_skips_the_swing_foot_and_changes_nothing() {
             plain.evaluate(&poses, &task, &scene, &mut sp, Some(&mut gb));
             assert_eq!(ga, gb, "{action:?} floor {floor}: gradients");
             let (culled, all) = s.feet_culled();
-            assert!(
-                4 * culled > all,
-                "{action:?}: only {culled} of {all} culled"
-            );
+            if action == Action::Sit {
+                assert!(
+                    4 * culled > all,
+                    "{action:?}: only {culled} of {all} culled"
+                );
+            } else {
+                assert_eq!(
+                    (culled, all),
+                    (0, 0),
+                    "locomotion evaluates every foot point"
+                );
+            }
         }
     }
 }
