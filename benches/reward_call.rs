@@ -11,6 +11,12 @@
 //! cost: a guided chunk makes 16 such calls (K = 2 iterations x 8 steps).
 //! Rows: the synthetic clip of `benches/reward.rs` per action, and (`Locomotion CMU`) 160
 //! frames of the real CMU walk 05_01 when the shared data folder has it.
+//! Measured 2026-12-13 on the 2-core dev VM (load ~3 from other work, medians, warm):
+//! locomotion 1.601 -> 0.523 ms (3.06x), CMU walk 1.549 -> 0.540 (2.87x), sit 1.668 -> 0.592
+//! (2.82x), lie 1.826 -> 0.409 (4.47x); cold 2.7-4.3x. The "before" path shares the faster
+//! joint chain (backprop 0.125 -> 0.068 ms), so it slightly understates the old code:
+//! `benches/reward.rs` at main 5458323 vs this branch, back to back: 1.57 -> 0.54 ms
+//! (locomotion), 1.60 -> 0.63 (sit), 1.78 -> 0.43 (lie).
 //! Run: `cargo bench -p dip --bench reward_call` (`DIP_BENCH_ROUNDS` rounds of 20 calls each).
 use dip::body::BodyModel;
 use dip::body::fk::POSE_DIM;

@@ -30,9 +30,22 @@ impl<'a, F: SceneField + ?Sized> SceneReward<'a, F> {
         }
     }
 
-    /// The per-term breakdown of the last evaluation.
+    /// The per-term breakdown of the last evaluation (a guidance call: zero-weight terms are
+    /// skipped there and read 0; see [`SceneReward::breakdown`]).
     pub fn last(&self) -> &RewardBreakdown {
         &self.last
+    }
+
+    /// Every term of `poses` (no gradient, zero-weight terms included), e.g. for a record of
+    /// the chosen sample; also becomes [`SceneReward::last`].
+    ///
+    /// # Panics
+    /// As [`Rewards::evaluate`].
+    pub fn breakdown(&mut self, poses: &[f32]) -> RewardBreakdown {
+        self.last = self
+            .rewards
+            .evaluate(poses, &self.task, self.scene, &mut self.scratch, None);
+        self.last
     }
 }
 
@@ -95,6 +108,22 @@ mod tests {
         let mut g = vec![0.0; poses.len()];
         let val = r.evaluate(&poses, &mut g);
         assert_eq!(val, -r.last().total);
+        // The full breakdown: the same total as the guidance call (which skipped the
+        // zero-weight terms), and a zero-weight term evaluated.
+        let full = r.breakdown(&poses);
+        assert!(
+            (full.total + val).abs() <= 1e-6 * val.abs(),
+            "{full:?} vs {val}"
+        );
+        assert_eq!(*r.last(), full);
+        let mut g2 = vec![0.0; poses.len()];
+        r.evaluate(&poses, &mut g2);
+        assert_eq!(
+            r.last().smoothness,
+            0.0,
+            "skipped with a gradient (weight 0)"
+        );
+        assert!(full.smoothness > 0.0, "{full:?}");
         let mut dir = vec![0.0f32; poses.len()];
         rng.fill_normal(&mut dir);
         let eps = 1e-3f32;
