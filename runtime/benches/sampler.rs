@@ -25,8 +25,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use dip::body::BodyModel;
-use dip::body::fk::{FkGrad, FkState};
-use dip::body::skeleton::NUM_JOINTS;
 use dip::diffusion::denoiser::{Denoiser, DenoiserInput, DenoiserShape};
 use dip::diffusion::guidance::GuidanceConfig;
 use dip::diffusion::reward_adapter::SceneReward;
@@ -34,7 +32,7 @@ use dip::diffusion::rng::Pcg32;
 use dip::diffusion::sampler::{Conditioning, Noise, SampleStats, Sampler};
 use dip::diffusion::schedule::{Normalizer, Schedule, load_schedule_json};
 use dip::reward::field::BoxRoomField;
-use dip::reward::{Action, Goal, RewardTask, Rewards};
+use dip::reward::{Action, Goal, RewardPhases, RewardScratch, RewardTask, Rewards};
 use dip_runtime::infer::TractDenoiser;
 use dip_runtime::infer::package::ModelPackage;
 use dip_runtime::plot::{Series, bar_chart};
@@ -261,34 +259,24 @@ fn main() {
         chunk_cfg(seed, sampler, den, &cfg)
     };
 
-    // The FK share of a reward call, timed alone on the last chunk's poses.
-    let fk = rewards.fk();
+    // The FK share of a reward call (the joints, the skinned points, the VJP), by the
+    // reward's own phase clock on the last chunk's poses.
     let mut poses = vec![0.0f32; s.frames * s.pose_dim];
     sampler.result_poses(&norm, 0, &mut poses);
-    let (mut state, mut grad) = (
-        FkState::with_capacity(s.frames),
-        FkGrad::with_capacity(s.frames),
-    );
-    let nm = fk.markers.len();
-    let nf = rewards.feet().len();
-    let mut markers = vec![Vec3::ZERO; s.frames * nm];
-    let mut feet = vec![Vec3::ZERO; s.frames * nf];
-    let dj = vec![Vec3::new(0.1, 0.0, 0.0); s.frames * NUM_JOINTS];
-    let dm = vec![Vec3::new(0.0, 0.0, 0.1); s.frames * nm];
-    let df = vec![Vec3::new(0.0, 0.1, 0.0); s.frames * nf];
+    let mut scratch = RewardScratch::new(&rewards, s.frames);
     let mut d_pose = vec![0.0f32; poses.len()];
     let mut fk_ms = Vec::new();
     for _ in 0..30 {
-        let t0 = Instant::now();
-        fk.forward(&poses, &mut state);
-        fk.skin_points(&state, &fk.markers, &mut markers);
-        fk.skin_points(&state, rewards.feet(), &mut feet);
-        grad.reset(s.frames);
-        grad.add_joint_grads(&dj);
-        fk.accumulate_points(&state, &fk.markers, &dm, &mut grad);
-        fk.accumulate_points(&state, rewards.feet(), &df, &mut grad);
-        fk.backprop(&state, &mut grad, &mut d_pose);
-        fk_ms.push(ms(t0.elapsed()));
+        let mut ph = RewardPhases::default();
+        rewards.evaluate_profiled(
+            &poses,
+            &task,
+            &room,
+            &mut scratch,
+            Some(&mut d_pose),
+            &mut ph,
+        );
+        fk_ms.push(ms(ph.fk + ph.vjp));
     }
     let fk_call = median(&mut fk_ms);
 
@@ -388,7 +376,7 @@ fn main() {
         (
             "FK",
             fk_est,
-            format!("{nr} x {fk_call:.3} ms: joints, 67 markers, feet, VJP (timed alone)"),
+            format!("{nr} x {fk_call:.3} ms: joints, the points the terms read, VJP (phase clock)"),
         ),
         (
             "other",

@@ -732,10 +732,8 @@ impl Horizon {
                 // The chosen sample's reward terms, for the record (a diagnostic like the
                 // metrics: skipped with them, e.g. by a live producer).
                 let rewards = if self.cfg.metrics {
-                    use crate::diffusion::guidance::RewardFn;
-                    let mut g = vec![0.0f32; chunk.len()];
-                    reward.evaluate(&chunk, &mut g);
-                    *reward.last()
+                    // Every term, zero-weight ones included (a gradient call skips those).
+                    reward.breakdown(&chunk)
                 } else {
                     crate::reward::RewardBreakdown::default()
                 };

@@ -43,14 +43,14 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use dip::body::BodyModel;
-use dip::body::fk::{FkGrad, FkState};
-use dip::body::skeleton::{NUM_JOINTS, joint};
+use dip::body::skeleton::joint;
 use dip::diffusion::denoiser::{Denoiser, DenoiserError, DenoiserInput, DenoiserShape};
 use dip::diffusion::guidance::GuidanceConfig;
 use dip::diffusion::schedule::{Normalizer, Schedule};
 use dip::motion::pose::{self, FPS, POSE_DIM};
+use dip::reward::field::BoxRoomField;
 use dip::reward::field::SceneField;
-use dip::reward::{Action, RewardWeights, Rewards};
+use dip::reward::{Action, Goal, RewardPhases, RewardScratch, RewardTask, RewardWeights, Rewards};
 use dip::task::SubTask;
 use dip::task::horizon::{FailReason, Horizon, HorizonConfig, Outcome, PlannedSubTask};
 use glam::{Vec2, Vec3};
@@ -261,33 +261,28 @@ impl<D: Denoiser> Denoiser for Preemptible<'_, D> {
     }
 }
 
-/// FK and its VJP of a clip as one reward call runs them (joints, 67 markers, feet, backprop),
-/// timed alone on each chunk's poses.
+/// FK and its VJP of a clip as one locomotion reward call runs them (the joints, the skinned
+/// foot points the terms read, backprop), timed on each chunk's poses by the reward's own
+/// phase clock ([`Rewards::evaluate_profiled`]: FK + VJP, the terms excluded).
 #[derive(Debug)]
 struct FkTimer {
     rewards: Rewards,
-    state: FkState,
-    grad: FkGrad,
-    markers: Vec<Vec3>,
-    feet: Vec<Vec3>,
-    dj: Vec<Vec3>,
-    dm: Vec<Vec3>,
-    df: Vec<Vec3>,
-    d_pose: Vec<f32>,
+    scratch: RewardScratch,
+    field: BoxRoomField,
+    grad: Vec<f32>,
 }
 
 impl FkTimer {
     fn new(body: &BodyModel) -> Result<Self, dip::reward::RewardError> {
+        let rewards = Rewards::new(body, RewardWeights::for_action(Action::Locomotion))?;
         Ok(Self {
-            rewards: Rewards::new(body, RewardWeights::for_action(Action::Locomotion))?,
-            state: FkState::with_capacity(CHUNK_FRAMES),
-            grad: FkGrad::with_capacity(CHUNK_FRAMES),
-            markers: Vec::new(),
-            feet: Vec::new(),
-            dj: Vec::new(),
-            dm: Vec::new(),
-            df: Vec::new(),
-            d_pose: Vec::new(),
+            scratch: RewardScratch::new(&rewards, CHUNK_FRAMES),
+            rewards,
+            field: BoxRoomField {
+                min: Vec3::new(-50.0, -50.0, 0.0),
+                max: Vec3::new(50.0, 50.0, 3.0),
+            },
+            grad: Vec::new(),
         })
     }
 
@@ -296,25 +291,27 @@ impl FkTimer {
         if frames == 0 {
             return;
         }
-        let fk = self.rewards.fk();
-        let (nm, nf) = (fk.markers.len(), self.rewards.feet().len());
-        self.markers.resize(frames * nm, Vec3::ZERO);
-        self.feet.resize(frames * nf, Vec3::ZERO);
-        self.dj
-            .resize(frames * NUM_JOINTS, Vec3::new(0.1, 0.0, 0.0));
-        self.dm.resize(frames * nm, Vec3::new(0.0, 0.0, 0.1));
-        self.df.resize(frames * nf, Vec3::new(0.0, 0.1, 0.0));
-        self.d_pose.resize(poses.len(), 0.0);
-        prof.time(Stage::Fk, || {
-            fk.forward(poses, &mut self.state);
-            fk.skin_points(&self.state, &fk.markers, &mut self.markers);
-            fk.skin_points(&self.state, self.rewards.feet(), &mut self.feet);
-            self.grad.reset(frames);
-            self.grad.add_joint_grads(&self.dj[..frames * NUM_JOINTS]);
-            fk.accumulate_points(&self.state, &fk.markers, &self.dm, &mut self.grad);
-            fk.accumulate_points(&self.state, self.rewards.feet(), &self.df, &mut self.grad);
-            fk.backprop(&self.state, &mut self.grad, &mut self.d_pose);
-        });
+        self.grad.resize(poses.len(), 0.0);
+        let task = RewardTask {
+            action: Action::Locomotion,
+            history: &[],
+            goal: Goal::Reach {
+                target: Vec2::ZERO,
+                speed: 1.0,
+            },
+        };
+        let mut phases = RewardPhases::default();
+        let t0 = Instant::now();
+        self.rewards.evaluate_profiled(
+            &poses[..frames * POSE_DIM],
+            &task,
+            &self.field,
+            &mut self.scratch,
+            Some(&mut self.grad),
+            &mut phases,
+        );
+        let start = prof.ns_at(t0);
+        prof.record_span(Stage::Fk, start, ns(phases.fk + phases.vjp));
     }
 }
 
