@@ -105,10 +105,17 @@ fn profile_of_one_chunk_prints_the_stage_table_and_writes_trace_and_histogram() 
     assert_eq!(row(Stage::Fk).count, 1);
     assert_eq!(row(Stage::FirstPose).count, 1);
     assert!(row(Stage::DenoiseStep).count >= 8, "8 steps and guidance");
-    // Locomotion makes one SDF dispatch per reward call: the metrics' calls are not counted.
+    // The chunk's reward calls are one rewards span; a walk's gradient calls read no SDF
+    // (penetration weight 0), so no scene dispatch is recorded (the metrics' are not counted).
     assert!(c.reward_calls > 0);
-    assert_eq!(c.reward_dispatches, c.reward_calls, "{c:?}");
-    assert_eq!(row(Stage::Rewards).count, c.reward_calls as u64);
+    assert_eq!(row(Stage::Rewards).count, 1);
+    assert_eq!(c.reward_dispatches, 0, "{c:?}");
+    assert!(
+        r.report
+            .rows
+            .iter()
+            .all(|row| row.stage != Stage::SceneQuery || row.count == 0)
+    );
     assert_eq!(row(Stage::PoseSample).count, r.display.0);
     let text = r.render();
     for word in [
@@ -231,5 +238,27 @@ fn dip_profile_command_line_runs_and_reports() {
         .expect("runs dip");
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--hz"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_sit_chunk_records_its_scene_dispatches_two_per_reward_call() {
+    let out = out_dir("sit");
+    let mut o = opts(1, None, out.clone());
+    o.demo.task = "sit on sofa".into();
+    let r = run_profile(&o).expect("profile runs");
+    assert!(r.errors.is_empty(), "{:?}", r.errors);
+    let c = &r.chunks[0];
+    // A sit's reward call reads the SDF twice (the penetration markers, the seat contact
+    // points); the chunk metrics' calls after sampling are not counted.
+    assert!(c.reward_calls > 0);
+    assert_eq!(c.reward_dispatches, 2 * c.reward_calls, "{c:?}");
+    let row = r
+        .report
+        .rows
+        .iter()
+        .find(|row| row.stage == Stage::SceneQuery)
+        .expect("scene_sdf row");
+    assert_eq!(row.count, c.reward_dispatches as u64);
     let _ = std::fs::remove_dir_all(&out);
 }

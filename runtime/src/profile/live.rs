@@ -146,7 +146,7 @@ impl LiveCommands {
 /// backend: one Vulkan dispatch and readback on the GPU path).
 ///
 /// Calls are buffered; [`ProfiledField::finish`] records those of the sampling as
-/// [`Stage::Rewards`] spans and drops the metrics' calls that follow them.
+/// [`Stage::SceneQuery`] spans and drops the metrics' calls that follow them.
 #[derive(Debug)]
 pub struct ProfiledField<'a, F: ?Sized> {
     inner: &'a F,
@@ -163,14 +163,14 @@ impl<'a, F: SceneField + ?Sized> ProfiledField<'a, F> {
     }
 
     /// Records the buffered calls except the last `trailing` (e.g. a long-horizon loop's
-    /// penetration metric with metrics on: one call per new frame, after sampling) as [`Stage::Rewards`]
-    /// spans; returns how many were recorded and clears the buffer.
+    /// penetration metric with metrics on: one call per new frame, after sampling) as
+    /// [`Stage::SceneQuery`] spans; returns how many were recorded and clears the buffer.
     pub fn finish(&self, prof: &Profiler, trailing: usize) -> usize {
         let mut calls = self.calls.borrow_mut();
         let n = calls.len().saturating_sub(trailing);
         for &(t, d) in &calls[..n] {
             let start = prof.ns_at(t);
-            prof.record_span(Stage::Rewards, start, ns(d));
+            prof.record_span(Stage::SceneQuery, start, ns(d));
         }
         calls.clear();
         n
@@ -375,7 +375,8 @@ pub struct LiveChunk {
     pub reached: bool,
     /// Reward calls of the guidance (from the sampler's counters).
     pub reward_calls: usize,
-    /// Scene SDF dispatches of those calls recorded as [`Stage::Rewards`].
+    /// Scene SDF dispatches of those calls recorded as [`Stage::SceneQuery`] (none for a walk:
+    /// its penetration weight is 0, so a gradient call reads no SDF).
     pub reward_dispatches: usize,
 }
 
@@ -748,6 +749,12 @@ impl<D: Denoiser + Send, F: SceneField + Sync + ?Sized> ChunkSource for LiveSour
         // field call is a reward dispatch (with metrics, the last `sub.frames` calls would be
         // the penetration metric's, one per new frame).
         let reward_dispatches = self.field.finish(self.prof, 0);
+        // The chunk's reward calls, summed, as one span (like the demo's profile).
+        self.prof.record_span(
+            Stage::Rewards,
+            ns_at(c.condition_time),
+            ns(c.sample.guide.reward_time),
+        );
         self.fk_pending = keep;
 
         self.hist.truncate(first * POSE_DIM);

@@ -23,8 +23,12 @@ pub enum Stage {
     DenoiseStep,
     /// One vector-Jacobian product through the denoiser (DIP guidance).
     Vjp,
-    /// Reward evaluation and gradients (dispatch to readback on the GPU path).
+    /// The reward calls of one chunk's guidance, summed (FK, the six terms, their scene
+    /// queries, the VJP back to the poses).
     Rewards,
+    /// One scene SDF dispatch of a reward call (`SceneField::sdf_batch`: one Vulkan dispatch
+    /// and readback on the GPU path, the CPU grid otherwise).
+    SceneQuery,
     /// Forward kinematics (and its VJP) of a chunk.
     Fk,
     /// Blending a chunk into the history.
@@ -50,10 +54,11 @@ pub enum Unit {
 
 impl Stage {
     /// Every stage, in table order.
-    pub const ALL: [Stage; 9] = [
+    pub const ALL: [Stage; 10] = [
         Stage::DenoiseStep,
         Stage::Vjp,
         Stage::Rewards,
+        Stage::SceneQuery,
         Stage::Fk,
         Stage::Blend,
         Stage::Chunk,
@@ -68,6 +73,7 @@ impl Stage {
             Stage::DenoiseStep => "denoise_step",
             Stage::Vjp => "vjp",
             Stage::Rewards => "rewards",
+            Stage::SceneQuery => "scene_sdf",
             Stage::Fk => "fk",
             Stage::Blend => "blend",
             Stage::Chunk => "chunk",
