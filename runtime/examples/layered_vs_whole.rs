@@ -1,6 +1,6 @@
 //! The layered two-thread denoiser vs the whole graphs: per-call time and largest difference.
 //!
-//! `cargo run --release -p dip-runtime --example tract_concurrent [models]`
+//! `cargo run --release -p dip-runtime --example layered_vs_whole [models]`
 use std::time::Instant;
 
 use dip::diffusion::denoiser::{Denoiser, DenoiserInput};
@@ -38,8 +38,8 @@ fn main() {
     let mut scratch = vec![0f32; n];
     for (k, layered) in [true, false].into_iter().enumerate() {
         d.set_use_layered(layered);
-        d.x0_keep(&inp, &mut out[k]).unwrap();
-        d.vjp_last(&inp, &v, &mut scratch, &mut g[k]).unwrap();
+        d.x0_keep(&inp, &mut out[k]).expect("denoiser call");
+        d.vjp_last(&inp, &v, &mut scratch, &mut g[k]).expect("denoiser call");
     }
     let rel = |a: &[f32], b: &[f32]| {
         let m = b.iter().fold(0f32, |m, x| m.max(x.abs()));
@@ -56,17 +56,17 @@ fn main() {
             d.set_use_layered(layered);
             let t0 = Instant::now();
             for _ in 0..reps {
-                d.x0(&inp, &mut out[0]).unwrap();
+                d.x0(&inp, &mut out[0]).expect("denoiser call");
             }
             let fwd = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
             let t0 = Instant::now();
             for _ in 0..reps {
-                d.x0_keep(&inp, &mut out[0]).unwrap();
+                d.x0_keep(&inp, &mut out[0]).expect("denoiser call");
             }
             let keep = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
             let t0 = Instant::now();
             for _ in 0..reps {
-                d.vjp_last(&inp, &v, &mut scratch, &mut g[0]).unwrap();
+                d.vjp_last(&inp, &v, &mut scratch, &mut g[0]).expect("denoiser call");
             }
             let bwd = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
 
