@@ -39,7 +39,8 @@ fn main() {
     for (k, layered) in [true, false].into_iter().enumerate() {
         d.set_use_layered(layered);
         d.x0_keep(&inp, &mut out[k]).expect("denoiser call");
-        d.vjp_last(&inp, &v, &mut scratch, &mut g[k]).expect("denoiser call");
+        d.vjp_last(&inp, &v, &mut scratch, &mut g[k])
+            .expect("denoiser call");
     }
     let rel = |a: &[f32], b: &[f32]| {
         let m = b.iter().fold(0f32, |m, x| m.max(x.abs()));
@@ -66,7 +67,8 @@ fn main() {
             let keep = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
             let t0 = Instant::now();
             for _ in 0..reps {
-                d.vjp_last(&inp, &v, &mut scratch, &mut g[0]).expect("denoiser call");
+                d.vjp_last(&inp, &v, &mut scratch, &mut g[0])
+                    .expect("denoiser call");
             }
             let bwd = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
 

@@ -120,7 +120,8 @@ impl ModelSpec {
     }
 
     /// Loads the forward and forward+VJP graphs, the VJP split and the layer pieces when
-    /// present.
+    /// present (the pieces only on a CPU with two or more threads,
+    /// [`crate::infer::layered_pays`]).
     ///
     /// # Errors
     /// [`crate::infer::InferError`] naming the graph file that failed.
@@ -130,7 +131,7 @@ impl ModelSpec {
         if let Some([fr, bw]) = self.split_files() {
             d = d.with_split(&fr, &bw)?;
         }
-        match self.piece_layers() {
+        match self.piece_layers().filter(|_| crate::infer::layered_pays()) {
             Some(layers) => d.with_layered(&|pc: &str, md: &str| self.piece_file(pc, md), layers),
             None => Ok(d),
         }

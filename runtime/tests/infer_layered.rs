@@ -20,6 +20,10 @@ use glam::{Vec2, Vec3};
 
 fn models() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    if !dip_runtime::infer::layered_pays() {
+        eprintln!("skipped: one hardware thread, the layer pieces are not loaded");
+        return None;
+    }
     if dir.join("manifest.json").exists() {
         Some(dir)
     } else {

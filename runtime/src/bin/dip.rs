@@ -166,7 +166,7 @@ fn demo(opts: &DemoOptions) -> Result<()> {
         } else {
             ""
         },
-        if opts.model.piece_layers().is_some() {
+        if opts.model.piece_layers().is_some() && dip_runtime::infer::layered_pays() {
             "; layer pieces (base and ControlNet branch on two threads)"
         } else {
             ""

@@ -176,6 +176,13 @@ fn load_graph_outputs(
     })
 }
 
+/// Whether running the layer pieces on two threads can pay: at least two hardware threads.
+/// With one, the two threads would take turns (and each polls before it sleeps), so the
+/// whole graphs are used.
+pub fn layered_pays() -> bool {
+    std::thread::available_parallelism().map_or(1, std::num::NonZero::get) >= 2
+}
+
 /// Clears the upper halves of the vector registers (`vzeroupper`) after tract has run.
 ///
 /// tract's AVX-512 / AVX2 kernels return with that state dirty, and the code compiled for the
@@ -524,7 +531,8 @@ impl TractDenoiser {
     }
 
     /// Load the forward and forward+VJP graphs of a verified [`package::ModelPackage`] at
-    /// `batch` (shape from the package's model config).
+    /// `batch` (shape from the package's model config), the VJP split and the layer pieces
+    /// when the package has them (the pieces only when [`layered_pays`]).
     ///
     /// # Errors
     /// [`InferError::Package`] when the package lacks a graph at `batch`; otherwise as
@@ -542,7 +550,7 @@ impl TractDenoiser {
             (Ok(fr), Ok(bw)) => d.with_split(fr, bw)?,
             _ => d,
         };
-        if pkg.has_pieces(batch) {
+        if pkg.has_pieces(batch) && layered_pays() {
             let file = |piece: &str, mode: &str| {
                 pkg.piece(piece, mode, batch)
                     .map(Path::to_path_buf)
