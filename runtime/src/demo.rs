@@ -127,13 +127,20 @@ impl ModelSpec {
     /// [`crate::infer::InferError`] naming the graph file that failed.
     pub fn load(&self) -> Result<TractDenoiser, crate::infer::InferError> {
         let [fwd, vjp, _] = self.files();
-        let mut d = TractDenoiser::load(&fwd, &vjp, DenoiserShape::dip(self.batch))?;
-        if let Some([fr, bw]) = self.split_files() {
-            d = d.with_split(&fr, &bw)?;
-        }
-        match self.piece_layers().filter(|_| crate::infer::layered_pays()) {
-            Some(layers) => d.with_layered(&|pc: &str, md: &str| self.piece_file(pc, md), layers),
-            None => Ok(d),
+        let d = TractDenoiser::load(&fwd, &vjp, DenoiserShape::dip(self.batch))?;
+        match (
+            self.piece_layers().filter(|_| crate::infer::layered_pays()),
+            self.split_files(),
+        ) {
+            (Some(layers), split) => {
+                let d = d.with_layered(&|pc: &str, md: &str| self.piece_file(pc, md), layers)?;
+                Ok(match split {
+                    Some([fr, bw]) => d.with_split_deferred(&fr, &bw),
+                    None => d,
+                })
+            }
+            (None, Some([fr, bw])) => d.with_split(&fr, &bw),
+            (None, None) => Ok(d),
         }
     }
 }

@@ -429,6 +429,9 @@ pub struct TractDenoiser {
     fwd: Graph,
     vjp: Graph,
     split: Option<Split>,
+    /// The VJP split's files, not loaded yet (the layer pieces do its work; loaded when the
+    /// pieces are switched off or fail).
+    split_deferred: Option<(PathBuf, PathBuf)>,
     use_split: bool,
     layered: Option<layered::Layered>,
     use_layered: bool,
@@ -446,6 +449,7 @@ impl TractDenoiser {
             fwd: load_graph(fwd, &shape, false)?,
             vjp: load_graph(vjp, &shape, true)?,
             split: None,
+            split_deferred: None,
             use_split: true,
             layered: None,
             use_layered: true,
@@ -477,6 +481,9 @@ impl TractDenoiser {
     /// results agree to float rounding).
     pub fn set_use_layered(&mut self, on: bool) {
         self.use_layered = on;
+        if !on {
+            self.load_deferred_split();
+        }
         if let Some(l) = &mut self.layered {
             l.kept.clear();
         }
@@ -504,6 +511,7 @@ impl TractDenoiser {
     fn layered_failed(&mut self, e: &DenoiserError) {
         log::warn!("layered denoiser failed ({e}); using the whole graphs from now on");
         self.layered = None;
+        self.load_deferred_split();
     }
 
     /// Also load the VJP split (`fwdres`, `bwd`), used by `x0_keep` / `vjp_last`.
@@ -518,7 +526,25 @@ impl TractDenoiser {
 
     /// Whether the VJP split is loaded.
     pub fn has_split(&self) -> bool {
-        self.split.is_some()
+        self.split.is_some() || self.split_deferred.is_some()
+    }
+
+    /// Register the VJP split's files without loading them: with the layer pieces loaded
+    /// they are needed only when the pieces are switched off ([`Self::set_use_layered`]) or
+    /// fail, and they would hold another copy of the weights (~40 MB) meanwhile.
+    pub fn with_split_deferred(mut self, fwdres: &Path, bwd: &Path) -> Self {
+        self.split_deferred = Some((fwdres.to_path_buf(), bwd.to_path_buf()));
+        self
+    }
+
+    /// Loads a deferred VJP split now (on failure: logged, the forward+VJP graph serves).
+    fn load_deferred_split(&mut self) {
+        if let Some((fr, bw)) = self.split_deferred.take() {
+            match Split::load(&fr, &bw, &self.shape) {
+                Ok(sp) => self.split = Some(sp),
+                Err(e) => log::warn!("VJP split not loaded ({e}); using the forward+VJP graph"),
+            }
+        }
     }
 
     /// Use the VJP split when loaded (default) or always the forward+VJP graph (for
@@ -543,12 +569,12 @@ impl TractDenoiser {
             pkg.graph(package::GraphKind::Vjp, batch)?,
             pkg.shape(batch),
         )?;
-        let d = match (
+        let split = match (
             pkg.graph(package::GraphKind::FwdRes, batch),
             pkg.graph(package::GraphKind::Bwd, batch),
         ) {
-            (Ok(fr), Ok(bw)) => d.with_split(fr, bw)?,
-            _ => d,
+            (Ok(fr), Ok(bw)) => Some((fr, bw)),
+            _ => None,
         };
         if pkg.has_pieces(batch) && layered_pays() {
             let file = |piece: &str, mode: &str| {
@@ -556,9 +582,16 @@ impl TractDenoiser {
                     .map(Path::to_path_buf)
                     .unwrap_or_default()
             };
-            return d.with_layered(&file, pkg.layers);
+            let d = d.with_layered(&file, pkg.layers)?;
+            return Ok(match split {
+                Some((fr, bw)) => d.with_split_deferred(fr, bw),
+                None => d,
+            });
         }
-        Ok(d)
+        match split {
+            Some((fr, bw)) => d.with_split(fr, bw),
+            None => Ok(d),
+        }
     }
 }
 
