@@ -408,7 +408,10 @@ impl Layered {
         out: &mut [f32],
         keep: bool,
     ) -> Result<(), DenoiserError> {
-        self.kept.clear();
+        if keep {
+            // Overwritten below; a plain forward leaves the kept residuals (and input) valid.
+            self.kept.clear();
+        }
         send(&self.tx, ToWorker::Wake)?;
         fill(&mut self.pre_in[0], inp.x_t)?;
         fill(&mut self.pre_in[1], inp.t)?;
