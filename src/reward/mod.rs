@@ -710,6 +710,16 @@ impl CullPlan {
     }
 }
 
+/// The joint-only terms of one evaluation (see [`Rewards::joint_terms`]).
+struct JointTerms {
+    history: f64,
+    smoothness: f64,
+    goal: f64,
+    goal_frame: usize,
+    /// The final frames a sit/lie goal and contact act on (the last frame otherwise).
+    tail: std::ops::Range<usize>,
+}
+
 /// Gives `v` length `n`, new entries `x`, old ones kept: for buffers that are overwritten
 /// before they are read (no allocation within capacity).
 #[inline]
@@ -835,6 +845,89 @@ impl Rewards {
         self.evaluate_inner(poses, task, scene, scratch, grad_out, Some(phases))
     }
 
+    /// History, smoothness and goal on the FK joints, their gradients added to `d_joints`;
+    /// `on` = [history, smoothness, goal]: a term that is off is 0 and adds nothing. The
+    /// fast path and the reference share it (these terms read joints only).
+    fn joint_terms(
+        &self,
+        joints: &[Vec3],
+        task: &RewardTask<'_>,
+        w: RewardWeights,
+        on: [bool; 3],
+        d_joints: &mut [Vec3],
+    ) -> JointTerms {
+        let p = &self.params;
+        let frames = joints.len() / NUM_JOINTS;
+        let hist_frames = (task.history.len() / NUM_JOINTS).min(frames);
+        let history = if on[0] {
+            terms::history_mse(joints, task.history, NUM_JOINTS, w.history, d_joints)
+        } else {
+            0.0
+        };
+        let smoothness = if on[1] {
+            terms::accel_hinge(joints, NUM_JOINTS, p.fps, p.eps_acc, w.smoothness, d_joints)
+        } else {
+            0.0
+        };
+        let tail = match task.goal {
+            Goal::Interact { frames: k, .. } => frames - k.clamp(1, frames)..frames,
+            _ => frames - 1..frames,
+        };
+        let (goal, goal_frame) = match task.goal {
+            Goal::None => (0.0, 0),
+            Goal::Reach { target, speed } => {
+                let start = if hist_frames > 0 {
+                    task.history[(hist_frames - 1) * NUM_JOINTS + joint::PELVIS]
+                } else {
+                    joints[joint::PELVIS]
+                };
+                let g = goal_frame(start.truncate(), target, speed, p.fps, frames, hist_frames);
+                let v = if on[2] {
+                    terms::goal_xy(
+                        joints,
+                        g * NUM_JOINTS + joint::PELVIS,
+                        target,
+                        w.goal,
+                        d_joints,
+                    )
+                } else {
+                    0.0
+                };
+                (v, g)
+            }
+            Goal::Interact { pelvis, facing, .. } => {
+                let v = if on[2] {
+                    terms::goal_interaction(
+                        joints,
+                        NUM_JOINTS,
+                        tail.clone(),
+                        FacingJoints {
+                            pelvis: joint::PELVIS,
+                            left_hip: joint::LEFT_HIP,
+                            right_hip: joint::RIGHT_HIP,
+                            spine: joint::SPINE3,
+                        },
+                        pelvis,
+                        facing,
+                        p.facing_weight,
+                        w.goal,
+                        d_joints,
+                    )
+                } else {
+                    0.0
+                };
+                (v, tail.start)
+            }
+        };
+        JointTerms {
+            history,
+            smoothness,
+            goal,
+            goal_frame,
+            tail,
+        }
+    }
+
     fn evaluate_inner<F: SceneField + ?Sized>(
         &self,
         poses: &[f32],
@@ -878,77 +971,20 @@ impl Rewards {
         laps.lap(|t| &mut t.fk);
         refill(&mut s.d_joints, frames * NUM_JOINTS, Vec3::ZERO);
         let joints = s.state.joints();
-        let hist_frames = (task.history.len() / NUM_JOINTS).min(frames);
 
-        let history = if on(ws.history) {
-            terms::history_mse(joints, task.history, NUM_JOINTS, w.history, &mut s.d_joints)
-        } else {
-            0.0
-        };
-        let smoothness = if on(ws.smoothness) {
-            terms::accel_hinge(
-                joints,
-                NUM_JOINTS,
-                p.fps,
-                p.eps_acc,
-                w.smoothness,
-                &mut s.d_joints,
-            )
-        } else {
-            0.0
-        };
-
-        // The final frames a sit/lie goal and contact act on.
-        let tail = match task.goal {
-            Goal::Interact { frames: k, .. } => frames - k.clamp(1, frames)..frames,
-            _ => frames - 1..frames,
-        };
-        let (goal, goal_frame) = match task.goal {
-            Goal::None => (0.0, 0),
-            Goal::Reach { target, speed } => {
-                let start = if hist_frames > 0 {
-                    task.history[(hist_frames - 1) * NUM_JOINTS + joint::PELVIS]
-                } else {
-                    joints[joint::PELVIS]
-                };
-                let g = goal_frame(start.truncate(), target, speed, p.fps, frames, hist_frames);
-                let v = if on(ws.goal) {
-                    terms::goal_xy(
-                        joints,
-                        g * NUM_JOINTS + joint::PELVIS,
-                        target,
-                        w.goal,
-                        &mut s.d_joints,
-                    )
-                } else {
-                    0.0
-                };
-                (v, g)
-            }
-            Goal::Interact { pelvis, facing, .. } => {
-                let v = if on(ws.goal) {
-                    terms::goal_interaction(
-                        joints,
-                        NUM_JOINTS,
-                        tail.clone(),
-                        FacingJoints {
-                            pelvis: joint::PELVIS,
-                            left_hip: joint::LEFT_HIP,
-                            right_hip: joint::RIGHT_HIP,
-                            spine: joint::SPINE3,
-                        },
-                        pelvis,
-                        facing,
-                        p.facing_weight,
-                        w.goal,
-                        &mut s.d_joints,
-                    )
-                } else {
-                    0.0
-                };
-                (v, tail.start)
-            }
-        };
+        let JointTerms {
+            history,
+            smoothness,
+            goal,
+            goal_frame,
+            tail,
+        } = self.joint_terms(
+            joints,
+            task,
+            w,
+            [on(ws.history), on(ws.smoothness), on(ws.goal)],
+            &mut s.d_joints,
+        );
         laps.lap(|t| &mut t.terms);
 
         // Feet: each point's trajectory over the clip (SIMD over frames), folded into the
@@ -1195,18 +1231,14 @@ impl Rewards {
         refill(&mut s.sdf_g, frames * nm, Vec3::ZERO);
         scene.sdf_batch(&s.markers, &mut s.sdf_d, &mut s.sdf_g);
         let joints = s.state.joints();
-        let hist_frames = (task.history.len() / NUM_JOINTS).min(frames);
 
-        let history =
-            terms::history_mse(joints, task.history, NUM_JOINTS, w.history, &mut s.d_joints);
-        let smoothness = terms::accel_hinge(
-            joints,
-            NUM_JOINTS,
-            p.fps,
-            p.eps_acc,
-            w.smoothness,
-            &mut s.d_joints,
-        );
+        let JointTerms {
+            history,
+            smoothness,
+            goal,
+            goal_frame,
+            tail,
+        } = self.joint_terms(joints, task, w, [true; 3], &mut s.d_joints);
         let penetration = terms::penetration(
             &s.markers,
             &s.sdf_d,
@@ -1224,50 +1256,6 @@ impl Rewards {
             w.skating,
             &mut s.dense.d_feet,
         );
-
-        // The final frames a sit/lie goal and contact act on.
-        let tail = match task.goal {
-            Goal::Interact { frames: k, .. } => frames - k.clamp(1, frames)..frames,
-            _ => frames - 1..frames,
-        };
-        let (goal, goal_frame) = match task.goal {
-            Goal::None => (0.0, 0),
-            Goal::Reach { target, speed } => {
-                let start = if hist_frames > 0 {
-                    task.history[(hist_frames - 1) * NUM_JOINTS + joint::PELVIS]
-                } else {
-                    joints[joint::PELVIS]
-                };
-                let g = goal_frame(start.truncate(), target, speed, p.fps, frames, hist_frames);
-                let v = terms::goal_xy(
-                    joints,
-                    g * NUM_JOINTS + joint::PELVIS,
-                    target,
-                    w.goal,
-                    &mut s.d_joints,
-                );
-                (v, g)
-            }
-            Goal::Interact { pelvis, facing, .. } => {
-                let v = terms::goal_interaction(
-                    joints,
-                    NUM_JOINTS,
-                    tail.clone(),
-                    FacingJoints {
-                        pelvis: joint::PELVIS,
-                        left_hip: joint::LEFT_HIP,
-                        right_hip: joint::RIGHT_HIP,
-                        spine: joint::SPINE3,
-                    },
-                    pelvis,
-                    facing,
-                    p.facing_weight,
-                    w.goal,
-                    &mut s.d_joints,
-                );
-                (v, tail.start)
-            }
-        };
 
         let seat = self.seat_set(task.action);
         let contact = match seat {
