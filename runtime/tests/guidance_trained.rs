@@ -9,7 +9,7 @@
 use std::path::Path;
 
 use dip::body::BodyModel;
-use dip::diffusion::denoiser::{Denoiser, DenoiserInput};
+use dip::diffusion::denoiser::Denoiser;
 use dip::diffusion::guidance::{GuidanceConfig, RewardFn};
 use dip::diffusion::reward_adapter::SceneReward;
 use dip::diffusion::rng::Pcg32;
@@ -20,6 +20,10 @@ use dip::reward::{Action, Goal, RewardTask, Rewards};
 use dip_runtime::infer::TractDenoiser;
 use dip_runtime::infer::package::ModelPackage;
 use glam::{Vec2, Vec3};
+
+#[path = "common/inputs.rs"]
+mod inputs;
+use inputs::{Inputs, rel};
 
 #[test]
 fn dip_and_mu_direct_guidance_raise_the_scene_reward_of_the_trained_student() {
@@ -137,47 +141,20 @@ fn vjp_split_matches_the_forward_vjp_graph_and_falls_back_on_another_input() {
     den.set_use_layered(false);
     let s = pkg.shape(1);
     let n = s.motion_len();
-    let mut rng = Pcg32::new(11, 0);
-    let mut x = vec![0.0f32; n];
-    let mut x2 = vec![0.0f32; n];
-    let mut v = vec![0.0f32; n];
-    rng.fill_normal(&mut x);
-    rng.fill_normal(&mut x2);
-    rng.fill_normal(&mut v);
-    let mut hint = vec![0.0f32; s.hint_len()];
-    rng.fill_normal(&mut hint);
-    let mask: Vec<f32> = (0..s.mask_len())
-        .map(|i| (i % 7 == 0) as u8 as f32)
-        .collect();
-    let (t, action) = (vec![437i32], vec![1i32]);
-    let input = DenoiserInput {
-        x_t: &x,
-        t: &t,
-        action: &action,
-        hint: &hint,
-        mask: &mask,
-    };
-    let input2 = DenoiserInput { x_t: &x2, ..input };
+    let ins = Inputs::new(&s, 11, 7, 437, 1);
+    let (input, input2, v) = (ins.input(false), ins.input(true), &ins.v);
     let (mut y_ref, mut g_ref) = (vec![0.0f32; n], vec![0.0f32; n]);
     let (mut y, mut g, mut scratch) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
-    den.x0_vjp(&input, &v, &mut y_ref, &mut g_ref).expect("vjp");
+    den.x0_vjp(&input, v, &mut y_ref, &mut g_ref).expect("vjp");
     den.x0_keep(&input, &mut y).expect("x0_keep");
-    den.vjp_last(&input, &v, &mut scratch, &mut g)
+    den.vjp_last(&input, v, &mut scratch, &mut g)
         .expect("vjp_last");
-    let rel = |a: &[f32], b: &[f32]| {
-        let num = a
-            .iter()
-            .zip(b)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0f32, f32::max);
-        num / b.iter().map(|q| q.abs()).fold(0.0f32, f32::max)
-    };
     assert!(rel(&y, &y_ref) < 1e-5, "x0 rel err {}", rel(&y, &y_ref));
     assert!(rel(&g, &g_ref) < 1e-4, "J^T v rel err {}", rel(&g, &g_ref));
     // Kept residuals belong to `input`; at `input2` vjp_last must not use them.
-    den.x0_vjp(&input2, &v, &mut y_ref, &mut g_ref)
+    den.x0_vjp(&input2, v, &mut y_ref, &mut g_ref)
         .expect("vjp at input2");
-    den.vjp_last(&input2, &v, &mut scratch, &mut g)
+    den.vjp_last(&input2, v, &mut scratch, &mut g)
         .expect("vjp_last at input2");
     assert!(
         rel(&g, &g_ref) < 1e-5,

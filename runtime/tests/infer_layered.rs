@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use dip::body::BodyModel;
-use dip::diffusion::denoiser::{Denoiser, DenoiserInput};
+use dip::diffusion::denoiser::Denoiser;
 use dip::diffusion::guidance::GuidanceConfig;
 use dip::diffusion::reward_adapter::SceneReward;
 use dip::diffusion::rng::Pcg32;
@@ -17,6 +17,10 @@ use dip::reward::{Action, Goal, RewardTask, Rewards};
 use dip_runtime::infer::package::ModelPackage;
 use dip_runtime::infer::{InferError, TractDenoiser};
 use glam::{Vec2, Vec3};
+
+#[path = "common/inputs.rs"]
+mod inputs;
+use inputs::{Inputs, rel};
 
 fn models() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
@@ -32,15 +36,6 @@ fn models() -> Option<PathBuf> {
     }
 }
 
-fn rel(a: &[f32], b: &[f32]) -> f32 {
-    let num = a
-        .iter()
-        .zip(b)
-        .map(|(p, q)| (p - q).abs())
-        .fold(0.0f32, f32::max);
-    num / b.iter().map(|q| q.abs()).fold(0.0f32, f32::max)
-}
-
 #[test]
 fn layer_pieces_on_two_threads_match_the_whole_graphs() {
     let Some(dir) = models() else { return };
@@ -53,29 +48,12 @@ fn layer_pieces_on_two_threads_match_the_whole_graphs() {
     assert!(den.has_layered());
     let s = pkg.shape(1);
     let n = s.motion_len();
-    let mut rng = Pcg32::new(5, 0);
-    let (mut x, mut x2, mut v) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
-    rng.fill_normal(&mut x);
-    rng.fill_normal(&mut x2);
-    rng.fill_normal(&mut v);
-    let mut hint = vec![0.0f32; s.hint_len()];
-    rng.fill_normal(&mut hint);
-    let mask: Vec<f32> = (0..s.mask_len())
-        .map(|i| (i % 5 == 0) as u8 as f32)
-        .collect();
-    let (t, action) = (vec![611i32], vec![2i32]);
-    let input = DenoiserInput {
-        x_t: &x,
-        t: &t,
-        action: &action,
-        hint: &hint,
-        mask: &mask,
-    };
-    let input2 = DenoiserInput { x_t: &x2, ..input };
+    let ins = Inputs::new(&s, 5, 5, 611, 2);
+    let (input, input2, v) = (ins.input(false), ins.input(true), &ins.v);
     // Reference: the whole forward and forward+VJP graphs.
     den.set_use_layered(false);
     let (mut y_ref, mut g_ref) = (vec![0.0f32; n], vec![0.0f32; n]);
-    den.x0_vjp(&input, &v, &mut y_ref, &mut g_ref)
+    den.x0_vjp(&input, v, &mut y_ref, &mut g_ref)
         .expect("whole vjp");
     let mut y2_ref = vec![0.0f32; n];
     den.x0(&input2, &mut y2_ref).expect("whole x0");
@@ -83,27 +61,27 @@ fn layer_pieces_on_two_threads_match_the_whole_graphs() {
     let (mut y, mut g, mut scratch) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
     den.x0(&input, &mut y).expect("layered x0");
     assert!(rel(&y, &y_ref) < 1e-5, "x0 rel err {}", rel(&y, &y_ref));
-    den.x0_vjp(&input, &v, &mut y, &mut g).expect("layered vjp");
+    den.x0_vjp(&input, v, &mut y, &mut g).expect("layered vjp");
     assert!(rel(&y, &y_ref) < 1e-5, "x0 rel err {}", rel(&y, &y_ref));
     assert!(rel(&g, &g_ref) < 1e-4, "J^T v rel err {}", rel(&g, &g_ref));
     g.fill(0.0);
     den.x0_keep(&input, &mut y).expect("layered x0_keep");
-    den.vjp_last(&input, &v, &mut scratch, &mut g)
+    den.vjp_last(&input, v, &mut scratch, &mut g)
         .expect("layered vjp_last");
     assert!(rel(&g, &g_ref) < 1e-4, "J^T v rel err {}", rel(&g, &g_ref));
     // A plain forward at another input leaves the kept residuals valid for `input`.
     den.x0(&input2, &mut y).expect("layered x0 at input2");
     assert!(rel(&y, &y2_ref) < 1e-5, "x0 rel err {}", rel(&y, &y2_ref));
-    den.vjp_last(&input, &v, &mut scratch, &mut g)
+    den.vjp_last(&input, v, &mut scratch, &mut g)
         .expect("vjp_last after x0");
     assert!(rel(&g, &g_ref) < 1e-4, "J^T v rel err {}", rel(&g, &g_ref));
     // vjp_last at an input nothing was kept for is the full VJP there, not the kept one.
     let mut g2_ref = vec![0.0f32; n];
     den.set_use_layered(false);
-    den.x0_vjp(&input2, &v, &mut scratch, &mut g2_ref)
+    den.x0_vjp(&input2, v, &mut scratch, &mut g2_ref)
         .expect("whole vjp at input2");
     den.set_use_layered(true);
-    den.vjp_last(&input2, &v, &mut scratch, &mut g)
+    den.vjp_last(&input2, v, &mut scratch, &mut g)
         .expect("vjp_last at input2");
     assert!(
         rel(&g, &g2_ref) < 1e-4,
