@@ -199,6 +199,12 @@ pub fn clear_upper_vector_state() {
     }
 }
 
+/// `r`, after [`clear_upper_vector_state`].
+fn cleared<R>(r: R) -> R {
+    clear_upper_vector_state();
+    r
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn zeroupper() {
@@ -707,9 +713,7 @@ impl Denoiser for TractDenoiser {
     }
 
     fn x0(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
-        let r = self.x0_run(input, out);
-        clear_upper_vector_state();
-        r
+        cleared(self.x0_run(input, out))
     }
 
     fn x0_vjp(
@@ -719,15 +723,11 @@ impl Denoiser for TractDenoiser {
         out_x0: &mut [f32],
         out_grad: &mut [f32],
     ) -> Result<(), DenoiserError> {
-        let r = self.x0_vjp_run(input, v, out_x0, out_grad);
-        clear_upper_vector_state();
-        r
+        cleared(self.x0_vjp_run(input, v, out_x0, out_grad))
     }
 
     fn x0_keep(&mut self, input: &DenoiserInput<'_>, out: &mut [f32]) -> Result<(), DenoiserError> {
-        let r = self.x0_keep_run(input, out);
-        clear_upper_vector_state();
-        r
+        cleared(self.x0_keep_run(input, out))
     }
 
     fn vjp_last(
@@ -737,8 +737,6 @@ impl Denoiser for TractDenoiser {
         scratch_x0: &mut [f32],
         out_grad: &mut [f32],
     ) -> Result<(), DenoiserError> {
-        let r = self.vjp_last_run(input, v, scratch_x0, out_grad);
-        clear_upper_vector_state();
-        r
+        cleared(self.vjp_last_run(input, v, scratch_x0, out_grad))
     }
 }
