@@ -710,6 +710,39 @@ impl CullPlan {
     }
 }
 
+/// The six unweighted term values of one evaluation (f64 sums).
+struct RawTerms {
+    history: f64,
+    smoothness: f64,
+    goal: f64,
+    contact: f64,
+    penetration: f64,
+    skating: f64,
+}
+
+impl RawTerms {
+    /// The breakdown: each term and the weighted total, clamped into f32.
+    fn breakdown(&self, ws: &RewardWeights, goal_frame: usize) -> RewardBreakdown {
+        let total = ws.history as f64 * self.history
+            + ws.smoothness as f64 * self.smoothness
+            + ws.goal as f64 * self.goal
+            + ws.contact as f64 * self.contact
+            + ws.penetration as f64 * self.penetration
+            + ws.skating as f64 * self.skating;
+        let c = |v: f64| v.min(f32::MAX as f64) as f32;
+        RewardBreakdown {
+            history: c(self.history),
+            smoothness: c(self.smoothness),
+            goal: c(self.goal),
+            contact: c(self.contact),
+            penetration: c(self.penetration),
+            skating: c(self.skating),
+            total: c(total),
+            goal_frame,
+        }
+    }
+}
+
 /// The joint-only terms of one evaluation (see [`Rewards::joint_terms`]).
 struct JointTerms {
     history: f64,
@@ -1131,12 +1164,14 @@ impl Rewards {
             laps.lap(|t| &mut t.terms);
         }
 
-        let total = ws.history as f64 * history
-            + ws.smoothness as f64 * smoothness
-            + ws.goal as f64 * goal
-            + ws.contact as f64 * contact
-            + ws.penetration as f64 * penetration
-            + ws.skating as f64 * skating;
+        let raw = RawTerms {
+            history,
+            smoothness,
+            goal,
+            contact,
+            penetration,
+            skating,
+        };
 
         if let Some(out) = grad_out {
             s.grad.reset(frames);
@@ -1159,17 +1194,7 @@ impl Rewards {
             laps.lap(|t| &mut t.vjp);
         }
 
-        let c = |v: f64| v.min(f32::MAX as f64) as f32;
-        RewardBreakdown {
-            history: c(history),
-            smoothness: c(smoothness),
-            goal: c(goal),
-            contact: c(contact),
-            penetration: c(penetration),
-            skating: c(skating),
-            total: c(total),
-            goal_frame,
-        }
+        raw.breakdown(&ws, goal_frame)
     }
 
     /// The dense reference of [`Rewards::evaluate`]: every term evaluated (zero weights
@@ -1297,12 +1322,14 @@ impl Rewards {
         };
 
         let ws = self.weights;
-        let total = ws.history as f64 * history
-            + ws.smoothness as f64 * smoothness
-            + ws.goal as f64 * goal
-            + ws.contact as f64 * contact
-            + ws.penetration as f64 * penetration
-            + ws.skating as f64 * skating;
+        let raw = RawTerms {
+            history,
+            smoothness,
+            goal,
+            contact,
+            penetration,
+            skating,
+        };
 
         laps.lap(|t| &mut t.terms);
         if let Some(out) = grad_out {
@@ -1320,17 +1347,7 @@ impl Rewards {
             laps.lap(|t| &mut t.vjp);
         }
 
-        let c = |v: f64| v.min(f32::MAX as f64) as f32;
-        RewardBreakdown {
-            history: c(history),
-            smoothness: c(smoothness),
-            goal: c(goal),
-            contact: c(contact),
-            penetration: c(penetration),
-            skating: c(skating),
-            total: c(total),
-            goal_frame,
-        }
+        raw.breakdown(&ws, goal_frame)
     }
 
     /// Evaluates `N` candidate clips of `frames` frames each (`poses.len() = N * frames * 69`)
