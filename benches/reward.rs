@@ -8,33 +8,19 @@
 //! Guards the per-guidance-iteration reward cost (DIP runs K iterations per denoising step).
 use criterion::{Criterion, criterion_group, criterion_main};
 use dip::body::BodyModel;
-use dip::body::fk::POSE_DIM;
 use dip::reward::{Action, Goal, RewardScratch, RewardTask, Rewards};
 use glam::{Vec2, Vec3};
 use std::hint::black_box;
 
 #[path = "common/reward_room.rs"]
 mod reward_room;
-use reward_room::{FRAMES, Room, clip};
+use reward_room::{FRAMES, Room, clip, history_joints};
 
 fn bench(c: &mut Criterion) {
     let body = BodyModel::embedded();
     let poses = clip();
-    let room = Room {
-        sofa_c: Vec3::new(0.0, 2.0, 0.22),
-        sofa_half: Vec3::new(1.0, 0.4, 0.22),
-    };
-    let history: Vec<Vec3> = {
-        let r = Rewards::for_action(body, Action::Locomotion).expect("body sets");
-        let mut s = RewardScratch::new(&r, 10);
-        let t = RewardTask {
-            action: Action::Locomotion,
-            history: &[],
-            goal: Goal::None,
-        };
-        r.evaluate(&poses[..10 * POSE_DIM], &t, &room, &mut s, None);
-        s.joints().to_vec()
-    };
+    let room = Room::with_sofa();
+    let history = history_joints(body, &poses, &room);
     let mut grad = vec![0.0f32; poses.len()];
     for (action, goal) in [
         (

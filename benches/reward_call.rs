@@ -27,7 +27,7 @@ use std::time::Instant;
 
 #[path = "common/reward_room.rs"]
 mod reward_room;
-use reward_room::{FRAMES, Room, clip};
+use reward_room::{FRAMES, Room, clip, history_joints};
 const PER_ROUND: usize = 20;
 
 /// 160 frames of CMU 05_01 ("walk") through the dataset pipeline (40 fps, retargeted, floor
@@ -98,21 +98,8 @@ fn main() {
     println!("load average at start: {}", loadavg());
     let body = BodyModel::embedded();
     let poses = clip();
-    let room = Room {
-        sofa_c: Vec3::new(0.0, 2.0, 0.22),
-        sofa_half: Vec3::new(1.0, 0.4, 0.22),
-    };
-    let history: Vec<Vec3> = {
-        let r = Rewards::for_action(body, Action::Locomotion).expect("body sets");
-        let mut s = RewardScratch::new(&r, 10);
-        let t = RewardTask {
-            action: Action::Locomotion,
-            history: &[],
-            goal: Goal::None,
-        };
-        r.evaluate(&poses[..10 * POSE_DIM], &t, &room, &mut s, None);
-        s.joints().to_vec()
-    };
+    let room = Room::with_sofa();
+    let history = history_joints(body, &poses, &room);
     let mut grad = vec![0.0f32; poses.len()];
     let mut grad_ref = vec![0.0f32; poses.len()];
     let mut junk = vec![0u8; 16 << 20];

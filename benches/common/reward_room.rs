@@ -1,8 +1,10 @@
 //! What the reward benches share: a box room with a sofa and a synthetic clip
 //! (`#[path]`-included by `benches/reward.rs` and `benches/reward_call.rs`).
 
+use dip::body::BodyModel;
 use dip::body::fk::POSE_DIM;
 use dip::reward::field::SceneField;
+use dip::reward::{Action, Goal, RewardScratch, RewardTask, Rewards};
 use glam::Vec3;
 
 /// Frames of the clip.
@@ -73,4 +75,27 @@ pub fn clip() -> Vec<f32> {
             }
         })
         .collect()
+}
+
+impl Room {
+    /// The benches' room: a 2 x 0.8 x 0.44 m sofa 2 m ahead.
+    pub fn with_sofa() -> Self {
+        Self {
+            sofa_c: Vec3::new(0.0, 2.0, 0.22),
+            sofa_half: Vec3::new(1.0, 0.4, 0.22),
+        }
+    }
+}
+
+/// The FK joints of the clip's first 10 frames (the history the benches' tasks continue).
+pub fn history_joints(body: &BodyModel, poses: &[f32], room: &Room) -> Vec<Vec3> {
+    let r = Rewards::for_action(body, Action::Locomotion).expect("body sets");
+    let mut s = RewardScratch::new(&r, 10);
+    let t = RewardTask {
+        action: Action::Locomotion,
+        history: &[],
+        goal: Goal::None,
+    };
+    r.evaluate(&poses[..10 * POSE_DIM], &t, room, &mut s, None);
+    s.joints().to_vec()
 }
