@@ -710,6 +710,27 @@ impl CullPlan {
     }
 }
 
+/// The frame count of `poses`, after the checks every evaluation makes.
+///
+/// # Panics
+/// If `poses` is not whole 69-D frames (at least one), the history not whole 22-joint
+/// frames, or the gradient buffer not as long as `poses`.
+fn check_args(poses: &[f32], task: &RewardTask<'_>, grad: Option<&[f32]>) -> usize {
+    assert!(
+        !poses.is_empty() && poses.len() % POSE_DIM == 0,
+        "poses must be S x 69 with S >= 1"
+    );
+    assert_eq!(
+        task.history.len() % NUM_JOINTS,
+        0,
+        "history must be H x 22 joints"
+    );
+    if let Some(g) = grad {
+        assert_eq!(g.len(), poses.len(), "gradient length");
+    }
+    poses.len() / POSE_DIM
+}
+
 /// The six unweighted term values of one evaluation (f64 sums).
 struct RawTerms {
     history: f64,
@@ -970,19 +991,7 @@ impl Rewards {
         grad_out: Option<&mut [f32]>,
         phases: Option<&mut RewardPhases>,
     ) -> RewardBreakdown {
-        assert!(
-            !poses.is_empty() && poses.len() % POSE_DIM == 0,
-            "poses must be S x 69 with S >= 1"
-        );
-        assert_eq!(
-            task.history.len() % NUM_JOINTS,
-            0,
-            "history must be H x 22 joints"
-        );
-        let frames = poses.len() / POSE_DIM;
-        if let Some(g) = grad_out.as_deref() {
-            assert_eq!(g.len(), poses.len(), "gradient length");
-        }
+        let frames = check_args(poses, task, grad_out.as_deref());
         let mut laps = Laps::new(phases);
         let want_grad = grad_out.is_some();
         let ws = self.weights;
@@ -1217,19 +1226,7 @@ impl Rewards {
         phases: Option<&mut RewardPhases>,
     ) -> RewardBreakdown {
         let mut laps = Laps::new(phases);
-        assert!(
-            !poses.is_empty() && poses.len() % POSE_DIM == 0,
-            "poses must be S x 69 with S >= 1"
-        );
-        assert_eq!(
-            task.history.len() % NUM_JOINTS,
-            0,
-            "history must be H x 22 joints"
-        );
-        let frames = poses.len() / POSE_DIM;
-        if let Some(g) = grad_out.as_deref() {
-            assert_eq!(g.len(), poses.len(), "gradient length");
-        }
+        let frames = check_args(poses, task, grad_out.as_deref());
         let want_grad = grad_out.is_some();
         let w = if want_grad {
             self.weights
